@@ -1,0 +1,563 @@
+"""Hand-written, env-agnostic PPO with rsl_rl's defaults, as ONE pure, jittable train step.
+
+The learner consumes any env given as single-env `reset_fn(key)` and `step_fn(state, action)`
+(see types.py) and vmaps them over `num_envs` itself. One `train_step(train_state)` runs:
+
+    rollout scan [T, B] -> GAE -> SGD epochs x minibatches -> normalizer update -> metrics
+
+all inside jit, so it can be `lax.scan`ned into chunks (`make_train_chunk`) and `vmap`ped over
+seeds or hyperparameters (`jax.vmap(init)(keys)`, then `make_train_chunk(jax.vmap(train_step))`).
+
+Conventions:
+  * Arrays are time-major: [T, B, ...] with T = unroll_length, B = num_envs.
+  * Actions are raw Gaussian samples (rsl_rl): unbounded, the env clips and scales them.
+  * GAE bootstraps from V(final_obs) on truncation (time limit) and from 0 on termination, and
+    never carries advantages across an episode boundary.
+  * Loss (rsl_rl): clipped surrogate + value_coef * clipped value loss (no 0.5 factor)
+    - entropy_coef * entropy; advantages normalized over the whole batch by default.
+  * Learning rate is optimizer state (optax.inject_hyperparams). "adaptive" is rsl_rl's KL rule,
+    applied per minibatch before its gradient step; "fixed" keeps hyper.learning_rate.
+  * The observation normalizer is updated after SGD from this rollout's observations, so the
+    log-probs and values stored during the rollout stay exact for the ratio and the KL that the
+    adaptive schedule watches (brax does the same for its adaptive-KL mode). Its statistics
+    still cover all observations seen.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+
+from catwalk_jax import networks as nets
+from catwalk_jax import normalization as norm
+from catwalk_jax.types import Observation, ResetFn, StepFn
+
+Metrics = dict[str, jax.Array]
+LR_SCHEDULES = ("adaptive", "fixed")
+
+# ==========================================================================================
+# CONFIG
+# ==========================================================================================
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    """Static (shape- and graph-determining) PPO settings; hashable, closed over by jit."""
+
+    num_envs: int = 4096
+    unroll_length: int = 24
+    num_minibatches: int = 4
+    num_epochs: int = 5
+    actor_hidden_sizes: tuple[int, ...] = (512, 256, 128)
+    critic_hidden_sizes: tuple[int, ...] = (512, 256, 128)
+    activation: str = "elu"
+    init_std: float = 1.0
+    """Initial action std of the Gaussian policy."""
+    std_mode: str = "log"
+    """"log": learned state-independent log-std; "state_dependent": a second head."""
+    lr_schedule: str = "adaptive"
+    """"adaptive" (rsl_rl's KL rule) or "fixed"."""
+    normalize_policy_obs: bool = True
+    normalize_critic_obs: bool = True
+    normalizer_until: int | None = None
+    """Freeze the observation statistics once they have seen this many samples."""
+    normalizer_eps: float = norm.DEFAULT_EPS
+    normalize_advantage: bool = True
+    advantage_per_minibatch: bool = False
+    """Normalize advantages per minibatch instead of over the whole rollout (rsl_rl default)."""
+    clip_value_loss: bool = True
+
+    @property
+    def batch_size(self) -> int:
+        return self.num_envs * self.unroll_length
+
+    @property
+    def minibatch_size(self) -> int:
+        return self.batch_size // self.num_minibatches
+
+    def validate(self) -> "PPOConfig":
+        """Raises ValueError with a one-line message naming the bad value; returns self."""
+        for name in ("num_envs", "unroll_length", "num_minibatches", "num_epochs"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value <= 0:
+                raise ValueError(f"{name}={value!r} must be a positive int")
+        if self.batch_size % self.num_minibatches:
+            raise ValueError(
+                f"num_envs*unroll_length={self.batch_size} is not divisible by "
+                f"num_minibatches={self.num_minibatches}"
+            )
+        for name in ("actor_hidden_sizes", "critic_hidden_sizes"):
+            sizes = getattr(self, name)
+            if not all(isinstance(s, int) and s > 0 for s in sizes):
+                raise ValueError(f"{name}={sizes!r} must be a tuple of positive ints")
+        if self.activation not in nets.ACTIVATIONS:
+            raise ValueError(f"activation={self.activation!r} is not one of {sorted(nets.ACTIVATIONS)}")
+        if self.std_mode not in nets.STD_MODES:
+            raise ValueError(f"std_mode={self.std_mode!r} is not one of {nets.STD_MODES}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule={self.lr_schedule!r} is not one of {LR_SCHEDULES}")
+        if not self.init_std > 0:
+            raise ValueError(f"init_std={self.init_std!r} must be > 0")
+        if not self.normalizer_eps > 0:
+            raise ValueError(f"normalizer_eps={self.normalizer_eps!r} must be > 0")
+        if self.normalizer_until is not None and self.normalizer_until <= 0:
+            raise ValueError(f"normalizer_until={self.normalizer_until!r} must be None or > 0")
+        return self
+
+
+@struct.dataclass
+class PPOHyper:
+    """Dynamic hyperparameters: pytree leaves, so sweeps can vmap over them (rsl_rl defaults)."""
+
+    learning_rate: Any = 1e-3
+    """Initial learning rate (the adaptive schedule then moves it)."""
+    clip_eps: Any = 0.2
+    entropy_coef: Any = 0.01
+    value_coef: Any = 1.0
+    gamma: Any = 0.99
+    gae_lambda: Any = 0.95
+    desired_kl: Any = 0.01
+    max_grad_norm: Any = 1.0
+    min_lr: Any = 1e-5
+    max_lr: Any = 1e-2
+
+    def validate(self) -> "PPOHyper":
+        """Range checks on concrete (host) values; raises ValueError naming the bad value."""
+        for name, lo, hi in (
+            ("learning_rate", 0.0, None), ("clip_eps", 0.0, None), ("desired_kl", 0.0, None),
+            ("max_grad_norm", 0.0, None), ("gamma", None, 1.0), ("gae_lambda", None, 1.0),
+        ):
+            value = np.asarray(getattr(self, name))
+            if (lo is not None and np.any(value <= lo)) or (hi is not None and np.any(value > hi)):
+                raise ValueError(f"{name}={value} is out of range")
+        return self
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvSizes:
+    """Feature sizes of one env's observation and action."""
+
+    policy: int
+    critic: int
+    action: int
+    depth: tuple[int, ...] = (0,)
+
+
+def env_sizes(reset_fn: ResetFn, action_size: int) -> EnvSizes:
+    """Reads the observation sizes off `reset_fn` without running it."""
+    obs = jax.eval_shape(reset_fn, jax.random.PRNGKey(0)).obs
+    return EnvSizes(obs.policy.shape[-1], obs.critic.shape[-1], action_size, tuple(obs.depth.shape))
+
+
+def make_networks(config: PPOConfig, sizes: EnvSizes) -> nets.ActorCritic:
+    """The feed-forward actor-critic that the config describes."""
+    actor = nets.make_mlp_actor(
+        sizes.action, config.actor_hidden_sizes, config.activation, config.init_std, config.std_mode
+    )
+    critic = nets.make_mlp_critic(config.critic_hidden_sizes, config.activation)
+    return nets.ActorCritic(actor=actor, critic=critic)
+
+
+# ==========================================================================================
+# STATE AND RECORDS
+# ==========================================================================================
+
+
+@struct.dataclass
+class ActorCriticParams:
+    actor: Any
+    critic: Any
+
+
+@struct.dataclass
+class TrainState:
+    """Everything one train step reads and writes. Per-env fields have a leading [B] axis."""
+
+    params: ActorCriticParams
+    opt_state: optax.OptState
+    normalizer: norm.ObsNormalizer
+    env_state: Any
+    policy_carry: Any
+    """[B, ...] recurrent actor state (a [B, 0] array for feed-forward actors)."""
+    episode_return: jax.Array  # [B] return of each env's episode so far
+    episode_length: jax.Array  # [B] int32 steps of each env's episode so far
+    key: jax.Array
+    iteration: jax.Array  # [] int32 train steps done
+    env_steps: jax.Array  # [] int32 env steps done (wraps past 2^31)
+    hyper: PPOHyper
+
+
+class Transition(NamedTuple):
+    """One rollout step; in the rollout every field has leading axes [T, B]."""
+
+    obs: Observation  # raw (unnormalized) observation the action was taken from
+    carry: Any  # actor carry before the step
+    action: jax.Array  # [A]
+    log_prob: jax.Array  # []
+    mean: jax.Array  # [A] behaviour policy, for the KL
+    std: jax.Array  # [A]
+    value: jax.Array  # [] V(obs)
+    next_value: jax.Array  # [] V(final_obs): the bootstrap value
+    reward: jax.Array  # []
+    terminated: jax.Array  # [] bool
+    truncated: jax.Array  # [] bool
+
+
+class RolloutCarry(NamedTuple):
+    env_state: Any
+    policy_carry: Any
+    episode_return: jax.Array
+    episode_length: jax.Array
+    key: jax.Array
+
+
+# ==========================================================================================
+# PURE PIECES
+# ==========================================================================================
+
+
+def compute_gae(
+    rewards: jax.Array,
+    values: jax.Array,
+    next_values: jax.Array,
+    terminated: jax.Array,
+    truncated: jax.Array,
+    gamma: jax.Array | float,
+    gae_lambda: jax.Array | float,
+) -> tuple[jax.Array, jax.Array]:
+    """Generalized advantage estimation, time-major.
+
+    delta_t = r_t + gamma * (1 - terminated_t) * V(final_obs_t) - V(obs_t)
+    A_t     = delta_t + gamma * lambda * (1 - done_t) * A_{t+1},   done = terminated | truncated
+
+    V(final_obs_t) equals V(obs_{t+1}) unless the env reset, so this is ordinary GAE that
+    bootstraps on time-outs, not on terminal states, and stops at every episode boundary.
+
+    Args:
+      rewards, values, next_values: [T, B] float.
+      terminated, truncated: [T, B] bool.
+      gamma, gae_lambda: scalars.
+
+    Returns:
+      advantages [T, B] and value targets (advantages + values) [T, B].
+    """
+    not_terminated = 1.0 - terminated.astype(values.dtype)
+    not_done = 1.0 - (terminated | truncated).astype(values.dtype)
+    deltas = rewards + gamma * not_terminated * next_values - values
+
+    def backward(adv_next, x):
+        delta, cont = x
+        adv = delta + gamma * gae_lambda * cont * adv_next
+        return adv, adv
+
+    _, advantages = jax.lax.scan(
+        backward, jnp.zeros_like(values[0]), (deltas, not_done), reverse=True
+    )
+    return advantages, advantages + values
+
+
+def _standardize(x: jax.Array) -> jax.Array:
+    return (x - jnp.mean(x)) / (jnp.std(x) + 1e-8)
+
+
+def adaptive_lr(lr: jax.Array, kl: jax.Array, hyper: PPOHyper) -> jax.Array:
+    """rsl_rl's rule: shrink by 1.5 above 2 * desired_kl, grow by 1.5 below desired_kl / 2."""
+    lr = jnp.where(kl > 2.0 * hyper.desired_kl, jnp.maximum(hyper.min_lr, lr / 1.5), lr)
+    grow = (kl < 0.5 * hyper.desired_kl) & (kl > 0.0)
+    return jnp.where(grow, jnp.minimum(hyper.max_lr, lr * 1.5), lr)
+
+
+def ppo_loss(
+    params: ActorCriticParams,
+    normalizer: norm.ObsNormalizer,
+    batch: Transition,
+    advantages: jax.Array,
+    returns: jax.Array,
+    hyper: PPOHyper,
+    networks: nets.ActorCritic,
+    config: PPOConfig,
+) -> tuple[jax.Array, Metrics]:
+    """PPO loss on a flat minibatch: every field of `batch` has a leading [N] axis."""
+    obs = _normalize_obs(config, normalizer, batch.obs)
+    _, (mean, std) = networks.actor.apply(params.actor, batch.carry, obs)
+    value = networks.critic.apply(params.critic, obs)
+
+    if config.normalize_advantage and config.advantage_per_minibatch:
+        advantages = _standardize(advantages)
+    log_prob = nets.gaussian_log_prob(mean, std, batch.action)
+    ratio = jnp.exp(log_prob - batch.log_prob)
+    clipped_ratio = jnp.clip(ratio, 1.0 - hyper.clip_eps, 1.0 + hyper.clip_eps)
+    policy_loss = jnp.mean(jnp.maximum(-advantages * ratio, -advantages * clipped_ratio))
+
+    value_error = jnp.square(value - returns)
+    if config.clip_value_loss:
+        value_clipped = batch.value + jnp.clip(value - batch.value, -hyper.clip_eps, hyper.clip_eps)
+        value_error = jnp.maximum(value_error, jnp.square(value_clipped - returns))
+    value_loss = jnp.mean(value_error)
+
+    entropy = jnp.mean(nets.gaussian_entropy(std))
+    loss = policy_loss + hyper.value_coef * value_loss - hyper.entropy_coef * entropy
+    kl = jnp.mean(nets.gaussian_kl(batch.mean, batch.std, mean, std))
+    metrics = {
+        "policy_loss": policy_loss,
+        "value_loss": value_loss,
+        "entropy": entropy,
+        "kl": jax.lax.stop_gradient(kl),
+        "clip_fraction": jnp.mean((jnp.abs(ratio - 1.0) > hyper.clip_eps).astype(jnp.float32)),
+        "action_std": jnp.mean(std),
+    }
+    return loss, metrics
+
+
+def _normalize_obs(
+    config: PPOConfig, normalizer: norm.ObsNormalizer, obs: Observation
+) -> Observation:
+    return norm.normalize_obs(
+        normalizer, obs, config.normalizer_eps,
+        policy=config.normalize_policy_obs, critic=config.normalize_critic_obs,
+    )
+
+
+def _with_lr(opt_state: Any, lr: jax.Array) -> Any:
+    return opt_state._replace(hyperparams={**opt_state.hyperparams, "learning_rate": lr})
+
+
+def _nan_mean(total: jax.Array, count: jax.Array) -> jax.Array:
+    """total / count, NaN when no episode finished (loggers can skip it)."""
+    return jnp.where(count > 0, total / jnp.maximum(count, 1), jnp.nan)
+
+
+# ==========================================================================================
+# TRAIN STEP
+# ==========================================================================================
+
+
+def make_train_step(
+    reset_fn: ResetFn,
+    step_fn: StepFn,
+    config: PPOConfig,
+    action_size: int,
+    networks: nets.ActorCritic | None = None,
+) -> tuple[Callable[..., TrainState], Callable[[TrainState], tuple[TrainState, Metrics]]]:
+    """Builds `init(key, hyper=None) -> TrainState` and `train_step(state) -> (state, metrics)`.
+
+    Args:
+      reset_fn, step_fn: single-env functions of the types.py contract (step auto-resets).
+      config: static settings; validated here.
+      action_size: A, the length of the action vector `step_fn` expects.
+      networks: an actor-critic to use instead of `make_networks(config, ...)` (e.g. recurrent).
+    """
+    config.validate()
+    sizes = env_sizes(reset_fn, action_size)
+    networks = networks or make_networks(config, sizes)
+    actor, critic = networks.actor, networks.critic
+    optimizer = optax.inject_hyperparams(optax.adam)(learning_rate=1e-3)
+    v_reset, v_step = jax.vmap(reset_fn), jax.vmap(step_fn)
+    num_envs, num_mb = config.num_envs, config.num_minibatches
+
+    def init(key: jax.Array, hyper: PPOHyper | None = None) -> TrainState:
+        hyper = PPOHyper() if hyper is None else hyper
+        try:
+            hyper.validate()
+        except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
+            pass  # traced under vmap/jit: the caller validates the concrete batch
+        # Strong float32 leaves: weak types would make the chunk retrace on its second call.
+        hyper = jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), hyper)
+        key, key_actor, key_critic, key_env = jax.random.split(key, 4)
+        env_state = v_reset(jax.random.split(key_env, num_envs))
+        one_obs = jax.tree.map(lambda x: x[0], env_state.obs)
+        params = ActorCriticParams(actor.init(key_actor, one_obs), critic.init(key_critic, one_obs))
+        return TrainState(
+            params=params,
+            opt_state=_with_lr(optimizer.init(params), hyper.learning_rate),
+            normalizer=norm.init_obs_normalizer(sizes.policy, sizes.critic),
+            env_state=env_state,
+            policy_carry=actor.init_carry((num_envs,)),
+            episode_return=jnp.zeros((num_envs,), jnp.float32),
+            episode_length=jnp.zeros((num_envs,), jnp.int32),
+            key=key,
+            iteration=jnp.zeros((), jnp.int32),
+            env_steps=jnp.zeros((), jnp.int32),
+            hyper=hyper,
+        )
+
+    def rollout_step(params, normalizer, carry: RolloutCarry, _):
+        key, key_act = jax.random.split(carry.key)
+        obs = carry.env_state.obs
+        obs_n = _normalize_obs(config, normalizer, obs)
+        next_carry, (mean, std) = actor.apply(params.actor, carry.policy_carry, obs_n)
+        action = nets.gaussian_sample(key_act, mean, std)
+        env_state = v_step(carry.env_state, action)
+        # One critic call for V(obs) and V(final_obs): twice the batch, same weights.
+        both = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), obs_n,
+                            _normalize_obs(config, normalizer, env_state.final_obs))
+        value, next_value = jnp.split(critic.apply(params.critic, both), 2)
+
+        reward = env_state.reward.astype(jnp.float32)
+        done = env_state.terminated | env_state.truncated
+        ep_return = carry.episode_return + reward
+        ep_length = carry.episode_length + 1
+        # A new episode starts with a fresh recurrent state.
+        reset_carry = actor.init_carry((num_envs,))
+        next_carry = jax.tree.map(
+            lambda r, c: jnp.where(done.reshape((-1,) + (1,) * (c.ndim - 1)), r, c),
+            reset_carry, next_carry,
+        )
+        step_stats = {
+            "done_return": jnp.sum(jnp.where(done, ep_return, 0.0)),
+            "done_length": jnp.sum(jnp.where(done, ep_length, 0)).astype(jnp.float32),
+            "done_count": jnp.sum(done).astype(jnp.float32),
+            "reward": jnp.mean(reward),
+            **{f"env/{k}": jnp.mean(v.astype(jnp.float32)) for k, v in env_state.metrics.items()},
+        }
+        transition = Transition(
+            obs=obs, carry=carry.policy_carry, action=action,
+            log_prob=nets.gaussian_log_prob(mean, std, action), mean=mean, std=std,
+            value=value, next_value=next_value, reward=reward,
+            terminated=env_state.terminated, truncated=env_state.truncated,
+        )
+        new_carry = RolloutCarry(
+            env_state=env_state, policy_carry=next_carry,
+            episode_return=jnp.where(done, 0.0, ep_return),
+            episode_length=jnp.where(done, 0, ep_length), key=key,
+        )
+        return new_carry, (transition, step_stats)
+
+    def minibatch_step(normalizer, hyper, carry, minibatch):
+        params, opt_state = carry
+        batch, advantages, returns = minibatch
+        grad_fn = jax.value_and_grad(ppo_loss, has_aux=True)
+        (_, metrics), grads = grad_fn(
+            params, normalizer, batch, advantages, returns, hyper, networks, config
+        )
+        # Clip the global gradient norm (actor and critic together).
+        grad_norm = optax.global_norm(grads)
+        scale = jnp.minimum(1.0, hyper.max_grad_norm / (grad_norm + 1e-6))
+        grads = jax.tree.map(lambda g: g * scale, grads)
+        lr = opt_state.hyperparams["learning_rate"]
+        if config.lr_schedule == "adaptive":
+            # rsl_rl adapts before this minibatch's step, so the new lr already applies to it.
+            lr = adaptive_lr(lr, metrics["kl"], hyper)
+        else:
+            lr = jnp.broadcast_to(hyper.learning_rate, lr.shape)
+        opt_state = _with_lr(opt_state, lr)
+        updates, opt_state = optimizer.update(grads, opt_state, params)
+        params = optax.apply_updates(params, updates)
+        return (params, opt_state), {**metrics, "grad_norm": grad_norm, "learning_rate": lr}
+
+    def train_step(state: TrainState) -> tuple[TrainState, Metrics]:
+        key, key_rollout, key_sgd = jax.random.split(state.key, 3)
+        hyper = state.hyper
+
+        # COLLECT ROLLOUT: [T, B] transitions with the current params and statistics.
+        carry = RolloutCarry(state.env_state, state.policy_carry, state.episode_return,
+                             state.episode_length, key_rollout)
+        carry, (traj, step_stats) = jax.lax.scan(
+            lambda c, x: rollout_step(state.params, state.normalizer, c, x),
+            carry, None, length=config.unroll_length,
+        )
+
+        # GAE: time-major, then flattened to [T * B] samples.
+        advantages, returns = compute_gae(
+            traj.reward, traj.value, traj.next_value, traj.terminated, traj.truncated,
+            hyper.gamma, hyper.gae_lambda,
+        )
+        if config.normalize_advantage and not config.advantage_per_minibatch:
+            advantages = _standardize(advantages)
+        flat = jax.tree.map(
+            lambda x: x.reshape((config.batch_size,) + x.shape[2:]), (traj, advantages, returns)
+        )
+
+        # SGD EPOCHS: a fresh permutation per epoch, scanned minibatches inside.
+        def epoch(carry, key_perm):
+            perm = jax.random.permutation(key_perm, config.batch_size)
+            shuffled = jax.tree.map(
+                lambda x: jnp.take(x, perm, axis=0).reshape((num_mb, -1) + x.shape[1:]), flat
+            )
+            return jax.lax.scan(
+                lambda c, mb: minibatch_step(state.normalizer, hyper, c, mb), carry, shuffled
+            )
+
+        (params, opt_state), sgd_metrics = jax.lax.scan(
+            epoch, (state.params, state.opt_state), jax.random.split(key_sgd, config.num_epochs)
+        )
+
+        # UPDATE NORMALIZER: after SGD, so the stored log-probs and values stayed exact.
+        normalizer = norm.update_obs_normalizer(
+            state.normalizer, traj.obs, config.normalizer_until,
+            update_policy=config.normalize_policy_obs, update_critic=config.normalize_critic_obs,
+        )
+
+        # METRICS: means over minibatch updates and over the rollout.
+        sums = jax.tree.map(jnp.sum, step_stats)
+        metrics = {f"train/{k}": jnp.mean(v) for k, v in sgd_metrics.items()}
+        metrics.update({k: jnp.mean(v) for k, v in step_stats.items() if k.startswith("env/")})
+        metrics["train/reward_mean"] = jnp.mean(step_stats["reward"])
+        metrics["train/value_mean"] = jnp.mean(traj.value)
+        metrics["episode/return"] = _nan_mean(sums["done_return"], sums["done_count"])
+        metrics["episode/length"] = _nan_mean(sums["done_length"], sums["done_count"])
+        metrics["episode/count"] = sums["done_count"]
+
+        new_state = state.replace(
+            params=params, opt_state=opt_state, normalizer=normalizer,
+            env_state=carry.env_state, policy_carry=carry.policy_carry,
+            episode_return=carry.episode_return, episode_length=carry.episode_length,
+            key=key, iteration=state.iteration + 1,
+            env_steps=state.env_steps + config.batch_size,
+        )
+        return new_state, metrics
+
+    return init, train_step
+
+
+def make_train_chunk(
+    train_step: Callable[[TrainState], tuple[TrainState, Metrics]], num_steps: int
+) -> Callable[[TrainState], tuple[TrainState, Metrics]]:
+    """Jits `num_steps` train steps as one `lax.scan`; metrics come back stacked [num_steps].
+
+    The input state is donated: do not reuse it after the call. Pass `jax.vmap(train_step)`
+    to advance a batch of seeds (metrics then [num_steps, S]).
+    """
+
+    def chunk(state: TrainState) -> tuple[TrainState, Metrics]:
+        return jax.lax.scan(lambda s, _: train_step(s), state, None, length=num_steps)
+
+    return jax.jit(chunk, donate_argnums=0)
+
+
+# ==========================================================================================
+# POLICY FOR EVALUATION AND EXPORT
+# ==========================================================================================
+
+
+def make_policy(
+    config: PPOConfig, sizes: EnvSizes, networks: nets.ActorCritic | None = None
+) -> Callable[..., jax.Array]:
+    """Builds `policy_fn(params, normalizer, obs, key, deterministic) -> action`.
+
+    `params` is `TrainState.params` or just its `.actor`; `normalizer` is
+    `TrainState.normalizer`, applied inside, so (actor params, normalizer) is a complete
+    exported policy. `obs` may carry any leading batch axes. `deterministic` must be a Python
+    bool (mark it static when jitting); it returns the Gaussian mean and ignores `key`, which
+    may then be None. The action is raw (unclipped), as in training. For a recurrent actor
+    thread its carry with the networks' `init_carry`/`apply` instead.
+    """
+    networks = networks or make_networks(config, sizes)
+
+    def policy_fn(params, normalizer, obs: Observation, key, deterministic: bool = False):
+        if isinstance(params, ActorCriticParams):
+            params = params.actor
+        obs = _normalize_obs(config, normalizer, obs)
+        carry = networks.actor.init_carry(obs.policy.shape[:-1])
+        _, (mean, std) = networks.actor.apply(params, carry, obs)
+        if deterministic:
+            return mean
+        return nets.gaussian_sample(key, mean, std)
+
+    return policy_fn

@@ -1,0 +1,187 @@
+"""Reward terms of the paper's Table I, as small pure functions of a `RewardInputs` record.
+
+Convention (legged_gym's, which the paper's weights follow): the per-step reward is
+
+    reward = sum_i w_i * r_i(inputs) * dt,        dt = control period (0.02 s)
+
+with the table's weights `w_i` as written (tracking +4.5/+1.5, collision -10, ...). Over one
+second of control the reward therefore adds up to `sum_i w_i * mean(r_i)`, independent of the
+control rate. `env.py` logs each weighted term `w_i * r_i * dt` as `metrics["reward/<name>"]`;
+the logged terms sum to the reward.
+
+Every term reads only `RewardInputs`, so each can be checked on constructed values without
+physics (tests/test_env.py does).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+
+@struct.dataclass
+class RewardInputs:
+    """What the reward terms read, for one env and one control step.
+
+    Attributes:
+      lin_vel: [3] base linear velocity in the body frame, m/s.
+      ang_vel: [3] base angular velocity in the body frame, rad/s.
+      gravity: [3] unit gravity vector in the body frame ((0, 0, -1) when upright).
+      command: [3] commanded vx, vy (body frame, m/s) and yaw rate (rad/s).
+      joint_vel: [12] joint velocities after the step, rad/s.
+      prev_joint_vel: [12] joint velocities before the step, rad/s.
+      power: [12] mean over the physics substeps of |tau * qd| per joint, W.
+      action: [12] the (clipped) action of this step.
+      last_action: [12] the action of the previous step.
+      last_last_action: [12] the action two steps back.
+      base_height: [] base height above the terrain below, m.
+      collisions: [] number of non-foot bodies touching the ground.
+      dt: [] control period, s.
+    """
+
+    lin_vel: jax.Array
+    ang_vel: jax.Array
+    gravity: jax.Array
+    command: jax.Array
+    joint_vel: jax.Array
+    prev_joint_vel: jax.Array
+    power: jax.Array
+    action: jax.Array
+    last_action: jax.Array
+    last_last_action: jax.Array
+    base_height: jax.Array
+    collisions: jax.Array
+    dt: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardWeights:
+    """Weights w_i of Table I (legged_gym convention: multiplied by dt in the env)."""
+
+    tracking_lin_vel: float = 4.5
+    tracking_ang_vel: float = 1.5
+    lin_vel_z: float = -0.5
+    ang_vel_xy: float = -0.05
+    orientation: float = -1.0
+    joint_acc: float = -2.5e-7
+    joint_power: float = -2e-5
+    collision: float = -10.0
+    action_rate: float = -0.01
+    smoothness: float = -0.01
+    base_height: float = -1.0
+
+    def as_dict(self) -> dict[str, float]:
+        return dataclasses.asdict(self)
+
+
+@struct.dataclass
+class RewardShape:
+    """Shape constants of the terms (dynamic pytree leaves; floats or arrays).
+
+    Attributes:
+      tracking_sigma: kernel width: exp(-err^2 / 0.25) = exp(-4 err^2), Table I's kernel.
+      base_height_target: m above the terrain below.
+    """
+
+    tracking_sigma: jax.Array | float = 0.25
+    base_height_target: jax.Array | float = 0.31
+
+
+def tracking_lin_vel(x: RewardInputs, p: RewardShape) -> jax.Array:
+    # Reward tracking of the commanded body-frame vx, vy.
+    err = jnp.sum(jnp.square(x.command[:2] - x.lin_vel[:2]))
+    return jnp.exp(-err / p.tracking_sigma)
+
+
+def tracking_ang_vel(x: RewardInputs, p: RewardShape) -> jax.Array:
+    # Reward tracking of the commanded yaw rate.
+    return jnp.exp(-jnp.square(x.command[2] - x.ang_vel[2]) / p.tracking_sigma)
+
+
+def lin_vel_z(x: RewardInputs, p: RewardShape) -> jax.Array:
+    # Penalise vertical base velocity.
+    return jnp.square(x.lin_vel[2])
+
+
+def ang_vel_xy(x: RewardInputs, p: RewardShape) -> jax.Array:
+    # Penalise roll and pitch rates.
+    return jnp.sum(jnp.square(x.ang_vel[:2]))
+
+
+def orientation(x: RewardInputs, p: RewardShape) -> jax.Array:
+    # Penalise a non-level base (gravity off the body z axis).
+    return jnp.sum(jnp.square(x.gravity[:2]))
+
+
+def joint_acc(x: RewardInputs, p: RewardShape) -> jax.Array:
+    # Penalise joint accelerations, by finite difference over the control step.
+    return jnp.sum(jnp.square((x.joint_vel - x.prev_joint_vel) / x.dt))
+
+
+def joint_power(x: RewardInputs, p: RewardShape) -> jax.Array:
+    # Penalise mechanical power |tau * qd| of the applied torques.
+    return jnp.sum(x.power)
+
+
+def collision(x: RewardInputs, p: RewardShape) -> jax.Array:
+    # Penalise trunk, thigh and calf contact with the ground (count of bodies).
+    return x.collisions
+
+
+def action_rate(x: RewardInputs, p: RewardShape) -> jax.Array:
+    # Penalise the first difference of actions.
+    return jnp.sum(jnp.square(x.action - x.last_action))
+
+
+def smoothness(x: RewardInputs, p: RewardShape) -> jax.Array:
+    # Penalise the second difference of actions.
+    return jnp.sum(jnp.square(x.action - 2.0 * x.last_action + x.last_last_action))
+
+
+def base_height(x: RewardInputs, p: RewardShape) -> jax.Array:
+    # Penalise base height away from the target, above the terrain below.
+    return jnp.square(x.base_height - p.base_height_target)
+
+
+TermFn = Callable[[RewardInputs, "RewardShape"], jax.Array]
+
+TERMS: dict[str, TermFn] = {
+    "tracking_lin_vel": tracking_lin_vel,
+    "tracking_ang_vel": tracking_ang_vel,
+    "lin_vel_z": lin_vel_z,
+    "ang_vel_xy": ang_vel_xy,
+    "orientation": orientation,
+    "joint_acc": joint_acc,
+    "joint_power": joint_power,
+    "collision": collision,
+    "action_rate": action_rate,
+    "smoothness": smoothness,
+    "base_height": base_height,
+}
+assert set(TERMS) == set(RewardWeights().as_dict()), "every weight needs a term and vice versa"
+
+
+def compute(
+    x: RewardInputs, weights: dict[str, jax.Array], shape: RewardShape
+) -> tuple[jax.Array, dict[str, jax.Array]]:
+    """Weighted reward of one step and its terms.
+
+    Args:
+      x: the step's inputs.
+      weights: name -> w_i (dynamic leaves; a missing name counts as weight 0).
+      shape: the terms' shape constants.
+
+    Returns:
+      (reward [], {name: w_i * r_i * dt}) with reward the sum of the terms.
+    """
+    terms = {
+        name: weights[name] * fn(x, shape) * x.dt
+        for name, fn in TERMS.items()
+        if name in weights
+    }
+    total = sum(terms.values(), jnp.zeros(()))
+    return total, terms

@@ -1,0 +1,54 @@
+"""The contract between environments and the learner.
+
+PPO (ppo.py) knows nothing about the Go1: it consumes any environment given as two pure,
+single-env functions and vmaps them itself:
+
+    reset_fn(key) -> state
+    step_fn(state, action) -> state      # auto-resets envs that are done
+
+where `state` is a pytree with at least the fields of `EnvStateLike`. Environment parameters
+(reward weights, terrain, ranges) are closed over by whoever builds the two functions.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Protocol
+
+import jax
+from flax import struct
+
+
+@struct.dataclass
+class Observation:
+    """What the networks read, for one env (add a leading batch or time axis as needed).
+
+    Attributes:
+      policy: [P] the actor's input (for the Go1: the 48-d proprioceptive vector).
+      critic: [C] the critic's privileged input (for the Go1: 235-d with the elevation map).
+      depth: [H, W] depth image for the vision policy, or a [0]-sized placeholder when blind.
+    """
+
+    policy: jax.Array
+    critic: jax.Array
+    depth: jax.Array
+
+
+class EnvStateLike(Protocol):
+    """Fields every env state exposes to the learner.
+
+    `obs` is the observation the policy acts on next: after an auto-reset it is the new
+    episode's first observation. `final_obs` is the observation reached by the last action
+    before any reset (equal to `obs` when the env is not done); PPO bootstraps from it on
+    truncation. `metrics` holds per-step scalars for logging (reward terms, terrain level).
+    """
+
+    obs: Observation
+    final_obs: Observation
+    reward: jax.Array  # []
+    terminated: jax.Array  # [] bool: a terminal state, no bootstrap
+    truncated: jax.Array  # [] bool: time limit, bootstrap from final_obs
+    metrics: dict[str, jax.Array]
+
+
+ResetFn = Callable[[jax.Array], EnvStateLike]
+StepFn = Callable[[EnvStateLike, jax.Array], EnvStateLike]
