@@ -20,7 +20,7 @@ Actions arrive raw (unbounded Gaussian samples); each task clips them itself.
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp

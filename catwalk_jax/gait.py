@@ -6,11 +6,13 @@ the evaluator logged (contacts, feet, base, command, joints, alive/fell flags). 
 per-leg arrays (leg axis in `LEGS` order FR, FL, RR, RL), and one row per stride window with
 its gait label and leg phases (the plots read those).
 
-Definitions (sources in each docstring; notation: c_i(t) contact of leg i, touchdown of leg i
-at t when c_i(t) and not c_i(t-1), a *stride* of leg i runs from one touchdown to the next):
+Definitions (notation: c_i(t) contact of leg i, debounced so that airborne gaps shorter than
+`min_air_steps` count as stance; touchdown of leg i at t when c_i(t) and not c_i(t-1), both
+steps valid; a *stride* of leg i runs from one touchdown to the next, with no invalid step):
 
-  duty factor        beta_i = stance time / stride time = share of valid steps in contact
-                     (Hildebrand 1965; Alexander & Jayes 1983).
+  duty factor        beta_i = stance time / stride time over complete strides (Hildebrand
+                     1965; Alexander & Jayes 1983); for a leg without complete strides, the
+                     share of valid steps in contact (0: held up, 1: never lifted).
   gait class         per stride window of a reference leg, the phase of every leg's first
                      touchdown in the window, phi_i = (t_i - t_ref) / T in [0, 1), is matched to
                      the nearest template (circular RMS distance over the three other legs):
@@ -28,8 +30,8 @@ at t when c_i(t) and not c_i(t-1), a *stride* of leg i runs from one touchdown t
   symmetry index     Robinson et al. 1987: SI = 2 |X_L - X_R| / (X_L + X_R), as a fraction
                      (0 = symmetric, 2 = one side zero). `si_lr_*` averages the front pair (FL vs
                      FR) and the rear pair (RL vs RR); `si_fh_*` compares the fore-leg mean with
-                     the hind-leg mean. A leg with no complete stride against one with strides
-                     scores 2 (maximal asymmetry); NaN when neither has any.
+                     the hind-leg mean; both per episode, then averaged over episodes. A leg with
+                     no complete stride against one with strides scores 2 (maximal asymmetry).
   phase error        contralateral phase error |phi(L) - phi(R) - 0.5| (mod 1) of the front and
                      rear pairs: 0 for trot, pace and walk, 0.5 for bound and pronk.
   base height        mean above the ground, and the within-episode standard deviation.
@@ -49,7 +51,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Mapping, Sequence
+from typing import Mapping
 
 import numpy as np
 from flax import struct
@@ -204,6 +206,24 @@ def _touchdowns(contact: np.ndarray, valid: np.ndarray) -> np.ndarray:
     return np.flatnonzero(td) + 1
 
 
+def debounce_contacts(contact: np.ndarray, min_air_steps: int) -> np.ndarray:
+    """Fill airborne gaps shorter than `min_air_steps` between two stance steps (chatter).
+
+    contact: [T, ...] bool, time first. Gaps touching the first or last step are kept.
+    """
+    contact = np.asarray(contact, bool)
+    if min_air_steps <= 1:
+        return contact
+    flat = contact.reshape(contact.shape[0], -1).T.copy()  # [series, T]
+    for row in flat:
+        edges = np.diff(np.concatenate([[1], row.astype(np.int8), [1]]))
+        starts, ends = np.flatnonzero(edges == -1), np.flatnonzero(edges == 1)  # air runs
+        for a, b in zip(starts, ends):
+            if 0 < a and b < row.size and b - a < min_air_steps:
+                row[a:b] = True
+    return flat.T.reshape(contact.shape)
+
+
 def _stance_peaks(force: np.ndarray, stance: np.ndarray) -> np.ndarray:
     """Max of `force` over each run of True in `stance` ([T] each)."""
     edges = np.diff(np.concatenate([[0], stance.astype(np.int8), [0]]))
@@ -234,7 +254,7 @@ def _leg_events(record: GaitRecord) -> dict:
     dead_cum = np.cumsum(~valid, axis=0)  # a stride [a, b] is complete if no dead step inside
     pos, vel = np.asarray(record.foot_pos), np.asarray(record.foot_vel)
     clear, force = np.asarray(record.foot_clearance), np.asarray(record.contact_force)
-    keys = ("period", "stance", "length", "apex", "peak", "td_vz")
+    keys = ("period", "stance", "length", "apex", "episode", "peak", "td_vz")
     out: dict = {k: [[np.zeros(0)] for _ in LEGS] for k in keys}
     out["touchdowns"] = {}
     for n, leg in np.ndindex(record.shape[1], 4):
@@ -248,6 +268,7 @@ def _leg_events(record: GaitRecord) -> dict:
         ok = dead_cum[b, n] == dead_cum[a, n]
         stance_cum = np.concatenate([[0], np.cumsum(c)])
         swing_clear = np.where(c, -np.inf, clear[:, n, leg])
+        out["episode"][leg].append(np.full(int(ok.sum()), n))
         out["period"][leg].append((b - a)[ok])
         out["stance"][leg].append((stance_cum[b] - stance_cum[a])[ok])
         step = pos[b, n, leg, :2] - pos[a, n, leg, :2]
@@ -256,6 +277,31 @@ def _leg_events(record: GaitRecord) -> dict:
     for k in keys:
         out[k] = [np.concatenate(v).astype(np.float64) for v in out[k]]
     return out
+
+
+def _stride_stats(ev: dict, dt: float, share: np.ndarray, episode: int | None = None) -> dict:
+    """Per-leg [4] stride statistics over all strides, or over one episode's strides.
+
+    `share` [4] is each leg's share of steps in contact, the duty factor of a leg without
+    complete strides (duty factor otherwise: stance steps / stride steps over the strides).
+    """
+    out: dict[str, list] = {k: [] for k in ("num_strides", "duty_factor", "stride_time",
+                                            "stride_freq", "swing_time", "stride_length",
+                                            "clearance")}  # fmt: skip
+    for leg in range(4):
+        sel = slice(None)
+        if episode is not None:  # strides are stored in episode order
+            ep = ev["episode"][leg]
+            sel = slice(np.searchsorted(ep, episode), np.searchsorted(ep, episode, "right"))
+        period, stance = ev["period"][leg][sel] * dt, ev["stance"][leg][sel] * dt
+        out["num_strides"].append(float(period.size))
+        out["duty_factor"].append(stance.sum() / period.sum() if period.size else share[leg])
+        out["stride_time"].append(_nanmean(period))
+        out["stride_freq"].append(_nanmean(1.0 / period) if period.size else np.nan)
+        out["swing_time"].append(_nanmean(period - stance))
+        out["stride_length"].append(_nanmean(ev["length"][leg][sel]))
+        out["clearance"].append(_nanmean(ev["apex"][leg][sel]))
+    return {k: np.asarray(v, np.float64) for k, v in out.items()}
 
 
 def _windows(record: GaitRecord, tds: dict, min_swing: float, phase_tol: float):
@@ -286,26 +332,59 @@ def _windows(record: GaitRecord, tds: dict, min_swing: float, phase_tol: float):
     return n, a, b, phase, tuple(cols[4])
 
 
-def compute_metrics(
-    record: GaitRecord, *, min_swing: float = 0.1, phase_tol: float = 0.15
-) -> GaitReport:
-    """All gait metrics of a record (definitions in the module docstring).
-
-    Args:
-      record: the rollouts, [T, N, ...] time-major.
-      min_swing: a leg swinging (or standing) less than this share of a stride window is idle.
-      phase_tol: largest circular RMS phase distance (cycles) to a gait template.
-    Returns:
-      a GaitReport; values that are undefined for the data (no strides, no motion) are NaN.
-    """
-    check_record(record)
-    dt, (t_len, n_ep) = float(record.dt), record.shape
-    valid = np.asarray(record.alive, bool)
+def _contact_metrics(record: GaitRecord, min_swing: float, phase_tol: float):
+    """Timing, stride, gait-class, symmetry and foot metrics: (scalars, per_leg, windows)."""
+    dt, valid = float(record.dt), np.asarray(record.alive, bool)
     contact = np.asarray(record.contact, bool)
-    mass = np.broadcast_to(np.asarray(record.mass, np.float64), (n_ep,))
-    vmask = valid[..., None]
     n_valid = max(int(valid.sum()), 1)
     ev = _leg_events(record)
+    s: dict[str, float] = {}
+
+    # CONTACT TIMING AND STRIDES
+    stance = contact & valid[..., None]
+    share = stance.sum(axis=(0, 1)) / n_valid  # [4]
+    leg = _stride_stats(ev, dt, share)
+    feet_down = np.where(valid, contact.sum(axis=-1), -1)
+    for k in range(5):
+        s[f"contact_share_{k}"] = float((feet_down == k).sum() / n_valid)
+    s["flight_share"] = s["contact_share_0"]
+
+    # GAIT CLASSES
+    windows = _windows(record, ev["touchdowns"], min_swing, phase_tol)
+    w_phase, w_gait = windows[3], windows[4]
+    s["num_strides"] = float(len(w_gait))
+    for g in GAITS:
+        s[f"gait_share_{g}"] = w_gait.count(g) / len(w_gait) if w_gait else 0.0
+    pairs = (FRONT_PAIR, REAR_PAIR)
+    errs = [abs((w_phase[:, left] - w_phase[:, right]) % 1.0 - 0.5) for left, right in pairs]
+    s["phase_error_lr"] = _nanmean(np.concatenate(errs))
+
+    # SYMMETRY (per episode, then averaged, so that opposite limps do not cancel)
+    ep_share = stance.sum(axis=0) / np.maximum(valid.sum(axis=0), 1)[:, None]  # [N, 4]
+    per_ep = [_stride_stats(ev, dt, ep_share[n], n) for n in range(record.shape[1])]
+    for q in ("stride_length", "swing_time", "clearance", "duty_factor"):
+        lr, fh = [], []
+        for x in (stats[q] for stats in per_ep):
+            lr.append(_nanmean([symmetry_index(x[left], x[right]) for left, right in pairs]))
+            fh.append(symmetry_index(_nanmean(x[[0, 1]]), _nanmean(x[[2, 3]])))
+        s[f"si_lr_{q}"], s[f"si_fh_{q}"] = _nanmean(lr), _nanmean(fh)
+
+    # FEET: SLIP AND QUIETNESS
+    foot_speed = np.linalg.norm(np.asarray(record.foot_vel)[..., :2], axis=-1)
+    stance_steps = stance.sum(axis=(0, 1))
+    slip = np.where(stance, foot_speed, 0).sum(axis=(0, 1)) / np.maximum(stance_steps, 1)
+    leg["slip"] = np.where(stance_steps > 0, slip, np.nan)
+    leg["touchdown_vz"] = np.array([_nanmean(x) for x in ev["td_vz"]])
+    leg["peak_force"] = np.array([_nanmean(x) for x in ev["peak"]])
+    s["peak_force_max"] = float(max((x.max() for x in ev["peak"] if x.size), default=np.nan))
+    return s, leg, windows
+
+
+def _body_metrics(record: GaitRecord) -> dict[str, float]:
+    """Falls, base posture, energy and velocity tracking."""
+    dt, (_, n_ep) = float(record.dt), record.shape
+    valid = np.asarray(record.alive, bool)
+    mass = np.broadcast_to(np.asarray(record.mass, np.float64), (n_ep,))
     s: dict[str, float] = {}
 
     # EPISODES AND FALLS
@@ -314,39 +393,6 @@ def compute_metrics(
     s["falls"], s["fall_rate"] = float(fell.sum()), float(fell.mean())
     s["success_rate"] = 1.0 - s["fall_rate"]
     s["survival_time_s"] = float(valid.sum(axis=0).mean() * dt)
-
-    # CONTACT TIMING
-    leg: dict[str, np.ndarray] = {}
-    leg["duty_factor"] = (contact & vmask).sum(axis=(0, 1)) / n_valid
-    feet_down = np.where(valid, contact.sum(axis=-1), -1)
-    for k in range(5):
-        s[f"contact_share_{k}"] = float((feet_down == k).sum() / n_valid)
-    s["flight_share"] = s["contact_share_0"]
-    period = [p * dt for p in ev["period"]]
-    leg["num_strides"] = np.array([p.size for p in period], float)
-    leg["stride_time"] = np.array([_nanmean(p) for p in period])
-    leg["stride_freq"] = np.array([_nanmean(1.0 / p) if p.size else np.nan for p in period])
-    leg["swing_time"] = np.array([_nanmean(p - st * dt) for p, st in zip(period, ev["stance"])])
-    leg["stride_length"] = np.array([_nanmean(x) for x in ev["length"]])
-    leg["clearance"] = np.array([_nanmean(x) for x in ev["apex"]])
-
-    # GAIT CLASSES
-    w_n, w_a, w_b, w_phase, w_gait = _windows(record, ev["touchdowns"], min_swing, phase_tol)
-    s["num_strides"] = float(len(w_gait))
-    for g in GAITS:
-        s[f"gait_share_{g}"] = w_gait.count(g) / len(w_gait) if w_gait else 0.0
-    errs = [
-        abs((w_phase[:, left] - w_phase[:, right]) % 1.0 - 0.5)
-        for left, right in (FRONT_PAIR, REAR_PAIR)
-    ]
-    s["phase_error_lr"] = _nanmean(np.concatenate(errs)) if w_gait else float("nan")
-
-    # SYMMETRY
-    for q in ("stride_length", "swing_time", "clearance", "duty_factor"):
-        x = leg[q]
-        pairs = [symmetry_index(x[left], x[right]) for left, right in (FRONT_PAIR, REAR_PAIR)]
-        s[f"si_lr_{q}"] = _nanmean(pairs)
-        s[f"si_fh_{q}"] = symmetry_index(_nanmean(x[[0, 1]]), _nanmean(x[[2, 3]]))
 
     # BASE POSTURE
     h = np.asarray(record.base_height, np.float64)
@@ -358,38 +404,50 @@ def compute_metrics(
     s["pitch_rms"] = math.sqrt(_vmean(rpy[..., 1] ** 2, valid))
     s["vz_rms"] = math.sqrt(_vmean(lin[..., 2] ** 2, valid))
 
-    # FEET: SLIP AND QUIETNESS
-    stance = contact & vmask
-    foot_speed = np.linalg.norm(np.asarray(record.foot_vel)[..., :2], axis=-1)
-    stance_steps = stance.sum(axis=(0, 1))
-    slip = np.where(stance, foot_speed, 0).sum(axis=(0, 1)) / np.maximum(stance_steps, 1)
-    leg["slip"] = np.where(stance_steps > 0, slip, np.nan)
-    leg["touchdown_vz"] = np.array([_nanmean(x) for x in ev["td_vz"]])
-    leg["peak_force"] = np.array([_nanmean(x) for x in ev["peak"]])
-    s["peak_force_max"] = float(max((x.max() for x in ev["peak"] if x.size), default=np.nan))
-
     # ENERGY AND TRACKING
     power = np.abs(np.asarray(record.joint_torque) * np.asarray(record.joint_vel)).sum(axis=-1)
     speed = np.linalg.norm(lin[..., :2], axis=-1)
-    distance_weight = (np.where(valid, speed, 0).sum(axis=0) * mass).sum() * G
+    weight_distance = G * (np.where(valid, speed, 0).sum(axis=0) * mass).sum()
     energy = np.where(valid, power, 0).sum()
-    s["cot"] = float(energy / distance_weight) if distance_weight > 0 else float("nan")
-    s["power_mean"] = float(energy / n_valid)
+    s["cot"] = float(energy / weight_distance) if weight_distance > 0 else float("nan")
+    s["power_mean"] = float(energy / max(int(valid.sum()), 1))
     s["speed_mean"] = _vmean(speed, valid)
     s["froude"] = s["speed_mean"] ** 2 / (G * s["base_height_mean"])
     cmd = np.asarray(record.command)
-    xy_err = np.linalg.norm(cmd[..., :2] - lin[..., :2], axis=-1)
-    yaw_err = np.abs(cmd[..., 2] - np.asarray(record.yaw_rate))
-    s["track_err_xy"] = _vmean(xy_err, valid)
-    s["track_err_yaw"] = _vmean(yaw_err, valid)
+    s["track_err_xy"] = _vmean(np.linalg.norm(cmd[..., :2] - lin[..., :2], axis=-1), valid)
+    s["track_err_yaw"] = _vmean(np.abs(cmd[..., 2] - np.asarray(record.yaw_rate)), valid)
+    s["peak_force_bw_scale"] = 1.0 / (float(mass.mean()) * G)
+    return s
 
-    # PER-LEG MEANS AND COLUMNS
-    for name, values in leg.items():
+
+def compute_metrics(
+    record: GaitRecord,
+    *,
+    min_swing: float = 0.1,
+    phase_tol: float = 0.15,
+    min_air_steps: int = 2,
+) -> GaitReport:
+    """All gait metrics of a record (definitions in the module docstring).
+
+    Args:
+      record: the rollouts, [T, N, ...] time-major.
+      min_swing: a leg swinging (or standing) less than this share of a stride window is idle.
+      phase_tol: largest circular RMS phase distance (cycles) to a gait template.
+      min_air_steps: shorter airborne gaps between stance steps are contact chatter and count
+        as stance (2: a single-step lift-off, 20 ms at 50 Hz, is not a step); 1 keeps all.
+    Returns:
+      a GaitReport; values that are undefined for the data (no strides, no motion) are NaN.
+    """
+    check_record(record)
+    record = record.replace(contact=debounce_contacts(record.contact, min_air_steps))
+    s, leg, (w_n, w_a, w_b, w_phase, w_gait) = _contact_metrics(record, min_swing, phase_tol)
+    s.update(_body_metrics(record))
+    for name, values in leg.items():  # per-leg means and columns
         if name != "num_strides":
             s[name] = _nanmean(values)
         for i, leg_name in enumerate(LEGS):
             s[f"{name}_{leg_name}"] = float(values[i])
-    s["peak_force_bw"] = s["peak_force"] / (float(mass.mean()) * G)
+    s["peak_force_bw"] = s["peak_force"] * s.pop("peak_force_bw_scale")
     return GaitReport(
         scalars={k: float(v) for k, v in s.items()},
         per_leg={k: np.asarray(v, np.float64) for k, v in leg.items()},
@@ -401,64 +459,3 @@ def compute_metrics(
 def json_safe(scalars: Mapping[str, float]) -> dict[str, float | None]:
     """The scalars with NaN and inf replaced by None, for strict JSON."""
     return {k: (float(v) if math.isfinite(v) else None) for k, v in scalars.items()}
-
-
-def synthetic_record(
-    phases: Sequence[float] = (0.0, 0.5, 0.5, 0.0),
-    duty: float | Sequence[float] = 0.5,
-    *,
-    period_steps: int = 20,
-    num_steps: int = 200,
-    num_episodes: int = 1,
-    dt: float = 0.02,
-    speed: float = 0.5,
-    apex: float = 0.06,
-    base_height: float = 0.31,
-    mass: float = 12.7,
-) -> GaitRecord:
-    """An ideal periodic gait, for tests and demos.
-
-    Leg i is in stance while ((t / period_steps - phases[i]) mod 1) < duty[i] (a duty of 1 means
-    always in stance, 0 always in the air). The base moves along +x at `speed`; stance feet stay
-    still; a swing foot moves forward at constant speed with a half-sine height of `apex`, so the
-    stride length is speed * period_steps * dt. Torques and joint speeds are 1, forces 40 N.
-    """
-    t = np.arange(num_steps)
-    duty = np.broadcast_to(np.asarray(duty, float), (4,))
-    cyc = (t[:, None] / period_steps - np.asarray(phases)[None]) % 1.0  # [T, 4] cycle position
-    contact = cyc < duty[None] - 1e-9
-    stride, swing_s = speed * period_steps * dt, np.maximum(1 - duty, 1e-9) * period_steps * dt
-    frac = np.clip(np.where(duty < 1, (cyc - duty) / np.maximum(1 - duty, 1e-9), 0.0), 0, 1)
-    k = np.floor(t[:, None] / period_steps - np.asarray(phases)[None])  # stride counter
-    fx = k * stride + np.where(contact, 0.0, frac * stride)
-    fz = np.where(contact, 0.0, apex * np.sin(np.pi * frac))
-    vx = np.where(contact, 0.0, stride / swing_s)
-    vz = np.where(contact, 0.0, apex * np.pi * np.cos(np.pi * frac) / swing_s)
-    hip = np.array([[0.19, -0.13], [0.19, 0.13], [-0.19, -0.13], [-0.19, 0.13]])
-    foot_pos = np.stack([fx + hip[:, 0], np.broadcast_to(hip[:, 1], fx.shape), fz], axis=-1)
-    foot_vel = np.stack([vx, np.zeros_like(vx), vz], axis=-1)
-    one, zero = np.ones(num_steps), np.zeros(num_steps)
-    forward = np.stack([speed * one, zero, zero], -1)
-
-    def tile(x):  # [T, ...] -> [T, N, ...]
-        return np.repeat(np.asarray(x)[:, None], num_episodes, axis=1)
-
-    return GaitRecord(
-        contact=tile(contact),
-        contact_force=tile(np.where(contact, 40.0, 0.0)),
-        foot_pos=tile(foot_pos),
-        foot_vel=tile(foot_vel),
-        foot_clearance=tile(fz),
-        base_pos=tile(np.stack([speed * t * dt, zero, base_height * one], -1)),
-        base_rpy=tile(np.zeros((num_steps, 3))),
-        base_height=tile(base_height * one),
-        base_lin_vel=tile(forward),
-        yaw_rate=tile(zero),
-        command=tile(forward),
-        joint_torque=tile(np.ones((num_steps, 12))),
-        joint_vel=tile(np.ones((num_steps, 12))),
-        alive=tile(one > 0),
-        fell=tile(zero > 0),
-        mass=np.asarray(mass),
-        dt=dt,
-    )

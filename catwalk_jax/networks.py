@@ -20,13 +20,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from catwalk_jax.types import Observation
+from catwalk_jax.types import Observation, ResetFn
 
 Params = Any
 Carry = Any
@@ -42,7 +43,9 @@ STD_MODES = ("log", "state_dependent")
 
 
 def _dense(size: int, gain: float) -> nn.Dense:
-    return nn.Dense(size, kernel_init=nn.initializers.orthogonal(gain), bias_init=nn.initializers.zeros)
+    return nn.Dense(
+        size, kernel_init=nn.initializers.orthogonal(gain), bias_init=nn.initializers.zeros
+    )
 
 
 class MLP(nn.Module):
@@ -125,6 +128,22 @@ class ActorCritic:
     critic: CriticNetwork
 
 
+@dataclasses.dataclass(frozen=True)
+class EnvSizes:
+    """Feature sizes of one env's observation and action, what the networks are built for."""
+
+    policy: int
+    critic: int
+    action: int
+    depth: tuple[int, ...] = (0,)
+
+
+def env_sizes(reset_fn: ResetFn, action_size: int) -> EnvSizes:
+    """Reads the observation sizes off `reset_fn` without running it."""
+    obs = jax.eval_shape(reset_fn, jax.random.PRNGKey(0)).obs
+    return EnvSizes(obs.policy.shape[-1], obs.critic.shape[-1], action_size, tuple(obs.depth.shape))
+
+
 def make_mlp_actor(
     action_size: int,
     hidden_sizes: Sequence[int] = (512, 256, 128),
@@ -166,6 +185,39 @@ def make_mlp_critic(
         return module.apply(params, obs.critic)
 
     return CriticNetwork(init=init, apply=apply)
+
+
+def make_actor_critic(
+    sizes: EnvSizes,
+    actor_hidden_sizes: Sequence[int] = (512, 256, 128),
+    critic_hidden_sizes: Sequence[int] = (512, 256, 128),
+    activation: str = "elu",
+    init_std: float = 1.0,
+    std_mode: str = "log",
+) -> ActorCritic:
+    """The feed-forward asymmetric actor-critic."""
+    return ActorCritic(
+        actor=make_mlp_actor(sizes.action, actor_hidden_sizes, activation, init_std, std_mode),
+        critic=make_mlp_critic(critic_hidden_sizes, activation),
+    )
+
+
+def act(
+    actor: ActorNetwork,
+    params: Params,
+    obs: Observation,
+    key: jax.Array | None,
+    deterministic: bool = False,
+) -> jax.Array:
+    """A feed-forward policy's action for an (already normalized) obs with any batch axes.
+
+    `deterministic` must be a Python bool: True returns the Gaussian mean and ignores `key`
+    (which may be None). The action is raw, as in training: the env clips and scales it. A
+    recurrent actor must instead be driven with its own `init_carry`/`apply` across steps.
+    """
+    carry = actor.init_carry(obs.policy.shape[:-1])
+    _, (mean, std) = actor.apply(params, carry, obs)
+    return mean if deterministic else gaussian_sample(key, mean, std)
 
 
 # ------------------------------------------------------------------------------------------

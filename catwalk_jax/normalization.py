@@ -12,9 +12,9 @@ of the variance rather than the sum of squares so float32 stays accurate after 1
     w     = n_b / (n_a + n_b)
     delta = mean_b - mean_a
     mean  = mean_a + w * delta
-    var   = var_a + w * (var_b - var_a) + w * (1 - w) * delta**2
+    var   = (1 - w) * var_a + w * var_b + w * (1 - w) * delta**2
 
-The batch's own mean and variance are computed two-pass, so no large sums cancel. The state is
+The batch's moments are computed two-pass around the current mean, so no large sums cancel. The state is
 a pytree stored in the learner's `TrainState`, and the policy applies it, so an exported policy
 carries its own normalization.
 """
@@ -102,15 +102,18 @@ def update_stats(
     n_b = x.shape[0]
     if n_b == 0:
         return stats
-    mean_b = jnp.mean(x, axis=0)
-    var_b = jnp.mean(jnp.square(x - mean_b), axis=0)
+    # Moments of the batch shifted by the current mean: delta = mean_b - mean_a comes out
+    # directly, without subtracting two large, rounded means.
+    shifted = x - stats.mean
+    delta = jnp.mean(shifted, axis=0)
+    var_b = jnp.mean(jnp.square(shifted - delta), axis=0)
 
     n_a = jnp.minimum(stats.count, _MAX_COUNT - n_b)
     w = n_b / (n_a.astype(jnp.float32) + n_b)
-    delta = mean_b - stats.mean
     merged = RunningStats(
         mean=stats.mean + w * delta,
-        var=stats.var + w * (var_b - stats.var) + w * (1.0 - w) * jnp.square(delta),
+        # Convex form: no cancellation, and the first batch replaces the prior exactly (w = 1).
+        var=(1.0 - w) * stats.var + w * var_b + w * (1.0 - w) * jnp.square(delta),
         count=n_a + n_b,
     )
     if until_count is None:

@@ -1,32 +1,32 @@
 """Hand-written, env-agnostic PPO with rsl_rl's defaults, as ONE pure, jittable train step.
 
 The learner consumes any env given as single-env `reset_fn(key)` and `step_fn(state, action)`
-(see types.py) and vmaps them over `num_envs` itself. One `train_step(train_state)` runs:
+(types.py) and vmaps them over `num_envs` itself. `train_step(train_state)` runs, inside jit:
 
     rollout scan [T, B] -> GAE -> SGD epochs x minibatches -> normalizer update -> metrics
 
-all inside jit, so it can be `lax.scan`ned into chunks (`make_train_chunk`) and `vmap`ped over
-seeds or hyperparameters (`jax.vmap(init)(keys)`, then `make_train_chunk(jax.vmap(train_step))`).
+so it can be scanned into chunks (`make_train_chunk`) and vmapped over seeds or hyperparameters
+(`jax.vmap(init)(keys, hypers)`, then `make_train_chunk(jax.vmap(train_step), K)`).
 
 Conventions:
-  * Arrays are time-major: [T, B, ...] with T = unroll_length, B = num_envs.
-  * Actions are raw Gaussian samples (rsl_rl): unbounded, the env clips and scales them.
-  * GAE bootstraps from V(final_obs) on truncation (time limit) and from 0 on termination, and
-    never carries advantages across an episode boundary.
+  * Time-major arrays [T, B, ...], T = unroll_length, B = num_envs.
+  * Actions are raw Gaussian samples (rsl_rl): unbounded; the env clips and scales them.
+  * GAE bootstraps from V(final_obs) on truncation, from 0 on termination, and never carries
+    advantages across an episode boundary.
   * Loss (rsl_rl): clipped surrogate + value_coef * clipped value loss (no 0.5 factor)
-    - entropy_coef * entropy; advantages normalized over the whole batch by default.
-  * Learning rate is optimizer state (optax.inject_hyperparams). "adaptive" is rsl_rl's KL rule,
-    applied per minibatch before its gradient step; "fixed" keeps hyper.learning_rate.
-  * The observation normalizer is updated after SGD from this rollout's observations, so the
-    log-probs and values stored during the rollout stay exact for the ratio and the KL that the
-    adaptive schedule watches (brax does the same for its adaptive-KL mode). Its statistics
-    still cover all observations seen.
+    - entropy_coef * entropy; advantages standardized over the whole rollout by default.
+  * The learning rate is optimizer state (optax.inject_hyperparams): "adaptive" is rsl_rl's KL
+    rule, applied per minibatch before its step; "fixed" keeps hyper.learning_rate.
+  * The observation normalizer is updated after SGD, so the log-probs and values stored in the
+    rollout stay exact for the ratio and for the KL the adaptive rule watches (brax does the
+    same in its adaptive-KL mode). Its statistics still cover every observation seen.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -81,7 +81,7 @@ class PPOConfig:
     def minibatch_size(self) -> int:
         return self.batch_size // self.num_minibatches
 
-    def validate(self) -> "PPOConfig":
+    def validate(self) -> PPOConfig:
         """Raises ValueError with a one-line message naming the bad value; returns self."""
         for name in ("num_envs", "unroll_length", "num_minibatches", "num_epochs"):
             value = getattr(self, name)
@@ -96,18 +96,15 @@ class PPOConfig:
             sizes = getattr(self, name)
             if not all(isinstance(s, int) and s > 0 for s in sizes):
                 raise ValueError(f"{name}={sizes!r} must be a tuple of positive ints")
-        if self.activation not in nets.ACTIVATIONS:
-            raise ValueError(f"activation={self.activation!r} is not one of {sorted(nets.ACTIVATIONS)}")
-        if self.std_mode not in nets.STD_MODES:
-            raise ValueError(f"std_mode={self.std_mode!r} is not one of {nets.STD_MODES}")
-        if self.lr_schedule not in LR_SCHEDULES:
-            raise ValueError(f"lr_schedule={self.lr_schedule!r} is not one of {LR_SCHEDULES}")
-        if not self.init_std > 0:
-            raise ValueError(f"init_std={self.init_std!r} must be > 0")
-        if not self.normalizer_eps > 0:
-            raise ValueError(f"normalizer_eps={self.normalizer_eps!r} must be > 0")
-        if self.normalizer_until is not None and self.normalizer_until <= 0:
-            raise ValueError(f"normalizer_until={self.normalizer_until!r} must be None or > 0")
+        choices = {"activation": tuple(nets.ACTIVATIONS), "std_mode": nets.STD_MODES,
+                   "lr_schedule": LR_SCHEDULES}  # fmt: skip
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name}={getattr(self, name)!r} is not one of {allowed}")
+        for name in ("init_std", "normalizer_eps", "normalizer_until"):
+            value = getattr(self, name)
+            if not (value is None and name == "normalizer_until") and not value > 0:
+                raise ValueError(f"{name}={value!r} must be > 0")
         return self
 
 
@@ -127,41 +124,32 @@ class PPOHyper:
     min_lr: Any = 1e-5
     max_lr: Any = 1e-2
 
-    def validate(self) -> "PPOHyper":
+    def validate(self) -> PPOHyper:
         """Range checks on concrete (host) values; raises ValueError naming the bad value."""
-        for name, lo, hi in (
-            ("learning_rate", 0.0, None), ("clip_eps", 0.0, None), ("desired_kl", 0.0, None),
-            ("max_grad_norm", 0.0, None), ("gamma", None, 1.0), ("gae_lambda", None, 1.0),
-        ):
-            value = np.asarray(getattr(self, name))
-            if (lo is not None and np.any(value <= lo)) or (hi is not None and np.any(value > hi)):
-                raise ValueError(f"{name}={value} is out of range")
+        for name in ("learning_rate", "clip_eps", "desired_kl", "max_grad_norm", "min_lr"):
+            if np.any(np.asarray(getattr(self, name)) <= 0):
+                raise ValueError(f"{name}={getattr(self, name)} must be > 0")
+        for name in ("gamma", "gae_lambda"):
+            if np.any(np.abs(np.asarray(getattr(self, name)) - 0.5) > 0.5):
+                raise ValueError(f"{name}={getattr(self, name)} must lie in [0, 1]")
         return self
 
 
-@dataclasses.dataclass(frozen=True)
-class EnvSizes:
-    """Feature sizes of one env's observation and action."""
-
-    policy: int
-    critic: int
-    action: int
-    depth: tuple[int, ...] = (0,)
+def batch_hyper(hyper: PPOHyper, num: int) -> PPOHyper:
+    """Broadcasts every leaf to [num], for `jax.vmap(init)(keys, hypers)` sweeps."""
+    return jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x, jnp.float32), (num,)), hyper)
 
 
-def env_sizes(reset_fn: ResetFn, action_size: int) -> EnvSizes:
-    """Reads the observation sizes off `reset_fn` without running it."""
-    obs = jax.eval_shape(reset_fn, jax.random.PRNGKey(0)).obs
-    return EnvSizes(obs.policy.shape[-1], obs.critic.shape[-1], action_size, tuple(obs.depth.shape))
+EnvSizes = nets.EnvSizes
+env_sizes = nets.env_sizes
 
 
 def make_networks(config: PPOConfig, sizes: EnvSizes) -> nets.ActorCritic:
     """The feed-forward actor-critic that the config describes."""
-    actor = nets.make_mlp_actor(
-        sizes.action, config.actor_hidden_sizes, config.activation, config.init_std, config.std_mode
-    )
-    critic = nets.make_mlp_critic(config.critic_hidden_sizes, config.activation)
-    return nets.ActorCritic(actor=actor, critic=critic)
+    return nets.make_actor_critic(
+        sizes, config.actor_hidden_sizes, config.critic_hidden_sizes, config.activation,
+        config.init_std, config.std_mode,
+    )  # fmt: skip
 
 
 # ==========================================================================================
@@ -207,14 +195,6 @@ class Transition(NamedTuple):
     reward: jax.Array  # []
     terminated: jax.Array  # [] bool
     truncated: jax.Array  # [] bool
-
-
-class RolloutCarry(NamedTuple):
-    env_state: Any
-    policy_carry: Any
-    episode_return: jax.Array
-    episode_length: jax.Array
-    key: jax.Array
 
 
 # ==========================================================================================
@@ -321,7 +301,7 @@ def _normalize_obs(
     return norm.normalize_obs(
         normalizer, obs, config.normalizer_eps,
         policy=config.normalize_policy_obs, critic=config.normalize_critic_obs,
-    )
+    )  # fmt: skip
 
 
 def _with_lr(opt_state: Any, lr: jax.Array) -> Any:
@@ -359,23 +339,20 @@ def make_train_step(
     actor, critic = networks.actor, networks.critic
     optimizer = optax.inject_hyperparams(optax.adam)(learning_rate=1e-3)
     v_reset, v_step = jax.vmap(reset_fn), jax.vmap(step_fn)
-    num_envs, num_mb = config.num_envs, config.num_minibatches
+    num_envs, num_mb, mb_size = config.num_envs, config.num_minibatches, config.minibatch_size
 
-    def init(key: jax.Array, hyper: PPOHyper | None = None) -> TrainState:
-        hyper = PPOHyper() if hyper is None else hyper
-        try:
-            hyper.validate()
-        except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
-            pass  # traced under vmap/jit: the caller validates the concrete batch
-        # Strong float32 leaves: weak types would make the chunk retrace on its second call.
-        hyper = jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), hyper)
+    @jax.jit
+    def init_jit(key: jax.Array, hyper: PPOHyper) -> TrainState:
+        # Strong float32 copies: weak types would retrace the chunk on its second call, and a
+        # forwarded input buffer would be donated twice (hyper and the optimizer's lr).
+        hyper = jax.tree.map(lambda x: jnp.array(x, jnp.float32, copy=True), hyper)
         key, key_actor, key_critic, key_env = jax.random.split(key, 4)
         env_state = v_reset(jax.random.split(key_env, num_envs))
         one_obs = jax.tree.map(lambda x: x[0], env_state.obs)
         params = ActorCriticParams(actor.init(key_actor, one_obs), critic.init(key_critic, one_obs))
         return TrainState(
             params=params,
-            opt_state=_with_lr(optimizer.init(params), hyper.learning_rate),
+            opt_state=_with_lr(optimizer.init(params), jnp.array(hyper.learning_rate, copy=True)),
             normalizer=norm.init_obs_normalizer(sizes.policy, sizes.critic),
             env_state=env_state,
             policy_carry=actor.init_carry((num_envs,)),
@@ -387,47 +364,53 @@ def make_train_step(
             hyper=hyper,
         )
 
-    def rollout_step(params, normalizer, carry: RolloutCarry, _):
-        key, key_act = jax.random.split(carry.key)
-        obs = carry.env_state.obs
-        obs_n = _normalize_obs(config, normalizer, obs)
-        next_carry, (mean, std) = actor.apply(params.actor, carry.policy_carry, obs_n)
+    def init(key: jax.Array, hyper: PPOHyper | None = None) -> TrainState:
+        hyper = PPOHyper() if hyper is None else hyper
+        try:
+            hyper.validate()
+        except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
+            pass  # traced under vmap/jit: the caller validates the concrete batch
+        return init_jit(key, hyper)
+
+    def rollout_step(state: TrainState, _) -> tuple[TrainState, tuple[Transition, Metrics]]:
+        """One env step of all B envs; the carry is the train state (params held fixed)."""
+        key, key_act = jax.random.split(state.key)
+        obs = state.env_state.obs
+        obs_n = _normalize_obs(config, state.normalizer, obs)
+        carry, (mean, std) = actor.apply(state.params.actor, state.policy_carry, obs_n)
         action = nets.gaussian_sample(key_act, mean, std)
-        env_state = v_step(carry.env_state, action)
+        env_state = v_step(state.env_state, action)
         # One critic call for V(obs) and V(final_obs): twice the batch, same weights.
-        both = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), obs_n,
-                            _normalize_obs(config, normalizer, env_state.final_obs))
-        value, next_value = jnp.split(critic.apply(params.critic, both), 2)
+        final_n = _normalize_obs(config, state.normalizer, env_state.final_obs)
+        both = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), obs_n, final_n)
+        value, next_value = jnp.split(critic.apply(state.params.critic, both), 2)
 
         reward = env_state.reward.astype(jnp.float32)
         done = env_state.terminated | env_state.truncated
-        ep_return = carry.episode_return + reward
-        ep_length = carry.episode_length + 1
+        ep_return, ep_length = state.episode_return + reward, state.episode_length + 1
         # A new episode starts with a fresh recurrent state.
-        reset_carry = actor.init_carry((num_envs,))
-        next_carry = jax.tree.map(
+        carry = jax.tree.map(
             lambda r, c: jnp.where(done.reshape((-1,) + (1,) * (c.ndim - 1)), r, c),
-            reset_carry, next_carry,
-        )
-        step_stats = {
+            actor.init_carry((num_envs,)), carry,
+        )  # fmt: skip
+        stats = {
             "done_return": jnp.sum(jnp.where(done, ep_return, 0.0)),
             "done_length": jnp.sum(jnp.where(done, ep_length, 0)).astype(jnp.float32),
             "done_count": jnp.sum(done).astype(jnp.float32),
             "reward": jnp.mean(reward),
             **{f"env/{k}": jnp.mean(v.astype(jnp.float32)) for k, v in env_state.metrics.items()},
         }
+        log_prob = nets.gaussian_log_prob(mean, std, action)
         transition = Transition(
-            obs=obs, carry=carry.policy_carry, action=action,
-            log_prob=nets.gaussian_log_prob(mean, std, action), mean=mean, std=std,
-            value=value, next_value=next_value, reward=reward,
-            terminated=env_state.terminated, truncated=env_state.truncated,
-        )
-        new_carry = RolloutCarry(
-            env_state=env_state, policy_carry=next_carry,
+            obs, state.policy_carry, action, log_prob, mean, std, value, next_value, reward,
+            env_state.terminated, env_state.truncated,
+        )  # fmt: skip
+        state = state.replace(
+            env_state=env_state, policy_carry=carry, key=key,
             episode_return=jnp.where(done, 0.0, ep_return),
-            episode_length=jnp.where(done, 0, ep_length), key=key,
-        )
-        return new_carry, (transition, step_stats)
+            episode_length=jnp.where(done, 0, ep_length),
+        )  # fmt: skip
+        return state, (transition, stats)
 
     def minibatch_step(normalizer, hyper, carry, minibatch):
         params, opt_state = carry
@@ -437,7 +420,7 @@ def make_train_step(
             params, normalizer, batch, advantages, returns, hyper, networks, config
         )
         # Clip the global gradient norm (actor and critic together).
-        grad_norm = optax.global_norm(grads)
+        grad_norm = jnp.sqrt(sum(jnp.sum(jnp.square(g)) for g in jax.tree.leaves(grads)))
         scale = jnp.minimum(1.0, hyper.max_grad_norm / (grad_norm + 1e-6))
         grads = jax.tree.map(lambda g: g * scale, grads)
         lr = opt_state.hyperparams["learning_rate"]
@@ -456,18 +439,15 @@ def make_train_step(
         hyper = state.hyper
 
         # COLLECT ROLLOUT: [T, B] transitions with the current params and statistics.
-        carry = RolloutCarry(state.env_state, state.policy_carry, state.episode_return,
-                             state.episode_length, key_rollout)
-        carry, (traj, step_stats) = jax.lax.scan(
-            lambda c, x: rollout_step(state.params, state.normalizer, c, x),
-            carry, None, length=config.unroll_length,
+        rolled, (traj, step_stats) = jax.lax.scan(
+            rollout_step, state.replace(key=key_rollout), None, length=config.unroll_length
         )
 
         # GAE: time-major, then flattened to [T * B] samples.
         advantages, returns = compute_gae(
             traj.reward, traj.value, traj.next_value, traj.terminated, traj.truncated,
             hyper.gamma, hyper.gae_lambda,
-        )
+        )  # fmt: skip
         if config.normalize_advantage and not config.advantage_per_minibatch:
             advantages = _standardize(advantages)
         flat = jax.tree.map(
@@ -478,7 +458,7 @@ def make_train_step(
         def epoch(carry, key_perm):
             perm = jax.random.permutation(key_perm, config.batch_size)
             shuffled = jax.tree.map(
-                lambda x: jnp.take(x, perm, axis=0).reshape((num_mb, -1) + x.shape[1:]), flat
+                lambda x: jnp.take(x, perm, axis=0).reshape((num_mb, mb_size) + x.shape[1:]), flat
             )
             return jax.lax.scan(
                 lambda c, mb: minibatch_step(state.normalizer, hyper, c, mb), carry, shuffled
@@ -492,7 +472,7 @@ def make_train_step(
         normalizer = norm.update_obs_normalizer(
             state.normalizer, traj.obs, config.normalizer_until,
             update_policy=config.normalize_policy_obs, update_critic=config.normalize_critic_obs,
-        )
+        )  # fmt: skip
 
         # METRICS: means over minibatch updates and over the rollout.
         sums = jax.tree.map(jnp.sum, step_stats)
@@ -504,13 +484,10 @@ def make_train_step(
         metrics["episode/length"] = _nan_mean(sums["done_length"], sums["done_count"])
         metrics["episode/count"] = sums["done_count"]
 
-        new_state = state.replace(
-            params=params, opt_state=opt_state, normalizer=normalizer,
-            env_state=carry.env_state, policy_carry=carry.policy_carry,
-            episode_return=carry.episode_return, episode_length=carry.episode_length,
-            key=key, iteration=state.iteration + 1,
-            env_steps=state.env_steps + config.batch_size,
-        )
+        new_state = rolled.replace(
+            params=params, opt_state=opt_state, normalizer=normalizer, key=key,
+            iteration=state.iteration + 1, env_steps=state.env_steps + config.batch_size,
+        )  # fmt: skip
         return new_state, metrics
 
     return init, train_step
@@ -541,23 +518,15 @@ def make_policy(
 ) -> Callable[..., jax.Array]:
     """Builds `policy_fn(params, normalizer, obs, key, deterministic) -> action`.
 
-    `params` is `TrainState.params` or just its `.actor`; `normalizer` is
-    `TrainState.normalizer`, applied inside, so (actor params, normalizer) is a complete
-    exported policy. `obs` may carry any leading batch axes. `deterministic` must be a Python
-    bool (mark it static when jitting); it returns the Gaussian mean and ignores `key`, which
-    may then be None. The action is raw (unclipped), as in training. For a recurrent actor
-    thread its carry with the networks' `init_carry`/`apply` instead.
+    `params` is `TrainState.params` or its `.actor`; the normalizer (`TrainState.normalizer`)
+    is applied inside, so (actor params, normalizer) is a complete exported policy. See
+    `networks.act` for the conventions (raw action, static `deterministic`).
     """
-    networks = networks or make_networks(config, sizes)
+    actor = (networks or make_networks(config, sizes)).actor
 
     def policy_fn(params, normalizer, obs: Observation, key, deterministic: bool = False):
-        if isinstance(params, ActorCriticParams):
-            params = params.actor
+        params = params.actor if isinstance(params, ActorCriticParams) else params
         obs = _normalize_obs(config, normalizer, obs)
-        carry = networks.actor.init_carry(obs.policy.shape[:-1])
-        _, (mean, std) = networks.actor.apply(params, carry, obs)
-        if deterministic:
-            return mean
-        return nets.gaussian_sample(key, mean, std)
+        return nets.act(actor, params, obs, key, deterministic)
 
     return policy_fn

@@ -69,8 +69,8 @@ class RandomizationParams:
     push_vel_xy: jax.Array
 
     @classmethod
-    def from_config(cls, cfg: RandomizationConfig) -> "RandomizationParams":
-        f = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
+    def from_config(cls, cfg: RandomizationConfig) -> RandomizationParams:
+        f = lambda v: jnp.asarray(v, jnp.float32)
         return cls(
             friction_range=f(cfg.friction_range),
             added_mass_range=f(cfg.added_mass_range),
@@ -82,7 +82,7 @@ class RandomizationParams:
             push_vel_xy=f(cfg.push_vel_xy),
         )
 
-    def nominal(self, friction: float = 1.0) -> "RandomizationParams":
+    def nominal(self, friction: float = 1.0) -> RandomizationParams:
         """The same ranges collapsed to the nominal robot, no pushes (for evaluation)."""
         one = jnp.ones(2, jnp.float32)
         return self.replace(

@@ -16,7 +16,7 @@ physics (tests/test_env.py does).
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -179,9 +179,7 @@ def compute(
       (reward [], {name: w_i * r_i * dt}) with reward the sum of the terms.
     """
     terms = {
-        name: weights[name] * fn(x, shape) * x.dt
-        for name, fn in TERMS.items()
-        if name in weights
+        name: weights[name] * fn(x, shape) * x.dt for name, fn in TERMS.items() if name in weights
     }
     total = sum(terms.values(), jnp.zeros(()))
     return total, terms

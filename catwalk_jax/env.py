@@ -1,0 +1,526 @@
+"""Pure-function MJX Go1 env on heightfield terrain: reset/step, observations, rewards.
+
+API (single env; batch with `jax.vmap(step, in_axes=(None, 0, 0))`):
+
+    env = make_env(EnvConfig(), terrain.preset("blind_rough"), key)
+    state = reset(env.params, key)                  # EnvState
+    state = step(env.params, state, action)         # auto-resets done envs
+    reset_fn, step_fn = env.bind()                  # types.py contract, for ppo.py
+
+`EnvParams` holds the dynamic, traced parameters (reward weights, ranges, noise, the mjx model
+and the TerrainMap) plus one static field `static` (shapes, ids, dt, flags); changing a
+dynamic value never recompiles. `evaluation_params(params)` switches noise, randomization and
+pushes off without recompiling; `EnvConfig.evaluation()` also removes them statically.
+
+Observations (plain SI units, no obs scales: PPO's empirical normalizer handles scale):
+  policy [48]: base lin vel (body frame) 3 | base ang vel (body) 3 | gravity in body frame 3 |
+               command vx, vy, yaw rate 3 | joint pos - default 12 | joint vel 12 |
+               previous action 12; joints in Unitree order (FR, FL, RR, RL x hip, thigh, calf).
+               Uniform noise U(-s, s) per component (`NoiseConfig`), off for evaluation.
+  critic [235]: the noise-free 48 | 187-point elevation map as clip(base_z - ground_z, -1, 1),
+               17 x 11 points (x-major, terrain.scan_points_body order).
+               With `privileged_extras`: + foot contact 4 | foot clearance 4 | domain
+               randomization 19 (friction, added mass, CoM 3, motor strength 12, Kp, Kd scale)
+               -> 262.
+  depth: a [0]-sized placeholder (blind).
+
+Rewards: see rewards.py; reward = sum_i w_i r_i dt with Table I's weights (legged_gym
+convention), every weighted term logged as metrics["reward/<name>"].
+
+Actions: target q* = default pose + action_scale * clip(action, +-action_clip); one control
+step (control_dt 0.02 s) runs n_substeps mjx.step calls of the model's timestep (0.004 s -> 5),
+recomputing tau = clip(strength * (Kp (q* - q) - Kd qd), +-Go1 limits) at each substep.
+
+Terminations: trunk or (optionally) thigh contact with the ground from heightmap checks
+(sensing.py), body-frame gravity z above tilt_gravity_z, non-finite or exploding physics
+(|qvel| > max_qvel). Truncations (kept apart; PPO bootstraps from final_obs): the time limit
+and leaving the heightfield (base within bounds_margin of its edge, at most half the border).
+
+Auto-reset: a done env gets a fresh episode (spawn, command, randomization; curriculum level
+updated by terrain.update_levels, column kept). `final_obs` keeps the pre-reset observation and
+`signals` describe the step just taken (both before any reset). The in-step reset does not run
+mjx.forward (`EnvConfig.autoreset_forward`): the next mjx.step recomputes everything from
+qpos/qvel, and every observation is a function of qpos/qvel, so only the kinematic fields of a
+just-reset `state.data` are stale (for one step; they still describe the pre-reset state).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from catwalk_jax import model as go1
+from catwalk_jax import randomization as dr_lib
+from catwalk_jax import rewards as rw
+from catwalk_jax import sensing
+from catwalk_jax import terrain as terrain_lib
+from catwalk_jax.env_types import (  # noqa: F401  (re-exported: env.EnvConfig etc.)
+    EXTRA_DIM,
+    METRIC_FLAGS,
+    NUM_SCAN,
+    POLICY_DIM,
+    CommandConfig,
+    EnvConfig,
+    EnvParams,
+    EnvState,
+    EnvStatic,
+    NoiseConfig,
+)
+from catwalk_jax.sensing import Signals
+from catwalk_jax.types import Observation
+
+
+def body_contacts(params: EnvParams, xpos: jax.Array, xmat: jax.Array) -> jax.Array:
+    """[9] bool trunk, thighs, calves touching the ground (heightmap check; see sensing.py)."""
+    st = params.static
+    return sensing.body_contacts(params.terrain, st.ids, xpos, xmat, st.cfg.collision_tol)
+
+
+# ---------------------------------------------------------------------------------------------
+# Observations.
+
+
+def _observe(params, qpos, qvel, command, last_action, scan_ground, extras, key) -> Observation:
+    """Observation(policy [48] noisy, critic [C] clean, depth [0]) from the physics state."""
+    lin_vel, ang_vel, gravity = sensing.base_frame(qpos, qvel)
+    clean = jnp.concatenate(
+        [
+            lin_vel,  # 3
+            ang_vel,  # 3
+            gravity,  # 3
+            command,  # 3
+            qpos[7:19] - params.default_pose,  # 12
+            qvel[6:18],  # 12
+            last_action,  # 12
+        ]
+    )
+    noise = params.noise_scale * jax.random.uniform(key, (POLICY_DIM,), minval=-1.0, maxval=1.0)
+    lo, hi = params.static.cfg.scan_clip
+    heights = jnp.clip(qpos[2] - scan_ground, lo, hi)  # 187
+    critic = jnp.concatenate([clean, heights] + ([] if extras is None else [extras]))
+    obs = Observation(policy=clean + noise, critic=critic, depth=jnp.zeros((0,)))
+    clip = params.static.cfg.obs_clip
+    return jax.tree.map(lambda x: jnp.clip(jnp.nan_to_num(x), -clip, clip), obs)
+
+
+def _extras(params, contact, clearance, rand: dr_lib.DomainRand):
+    """Privileged critic extras [27], or None when `privileged_extras` is off."""
+    if not params.static.cfg.privileged_extras:
+        return None
+    return jnp.concatenate([contact.astype(jnp.float32), clearance, rand.as_vector()])
+
+
+def _scan(params: EnvParams, qpos: jax.Array) -> jax.Array:
+    """[187] ground z under the yaw-aligned scan grid around the base."""
+    yaw = sensing.quat_to_rpy(qpos[3:7])[2]
+    return terrain_lib.elevation_scan(params.terrain, qpos[:3], yaw)
+
+
+# ---------------------------------------------------------------------------------------------
+# Reset.
+
+
+def _sample_command(key: jax.Array, params: EnvParams) -> jax.Array:
+    """[3] command U(ranges); small xy set to 0; all zero with probability standing_share."""
+    key_cmd, key_stand = jax.random.split(key)
+    lo, hi = params.command_ranges[:, 0], params.command_ranges[:, 1]
+    cmd = jax.random.uniform(key_cmd, (3,), minval=lo, maxval=hi)
+    small = jnp.linalg.norm(cmd[:2]) < params.min_lin_vel
+    cmd = cmd.at[:2].set(jnp.where(small, 0.0, cmd[:2]))
+    standing = jax.random.bernoulli(key_stand, params.standing_share)
+    return jnp.where(standing, jnp.zeros(3), cmd)
+
+
+def _spawn(params: EnvParams, key: jax.Array, origin: jax.Array):
+    """qpos [19], qvel [18] around `origin`: random xy offset and yaw, feet above the ground."""
+    st = params.static
+    key_xy, key_yaw, key_vel = jax.random.split(key, 3)
+    xy = origin[:2] + jax.random.uniform(key_xy, (2,), minval=-1.0, maxval=1.0) * params.spawn_xy
+    yaw = jax.random.uniform(key_yaw, (), minval=-1.0, maxval=1.0) * params.spawn_yaw
+    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    feet = jnp.asarray(st.foot_xy_body) @ jnp.array([[c, s], [-s, c]]) + xy  # [4, 2]
+    ground = jnp.max(terrain_lib.height_at(params.terrain, jnp.concatenate([feet, xy[None]])))
+    z = ground + st.stand_height + st.cfg.spawn_clearance
+    quat = jnp.array([jnp.cos(0.5 * yaw), 0.0, 0.0, jnp.sin(0.5 * yaw)])
+    qpos = jnp.concatenate([jnp.stack([xy[0], xy[1], z]), quat, params.default_pose])
+    base_vel = jax.random.uniform(key_vel, (6,), minval=-1.0, maxval=1.0) * params.init_base_vel
+    return qpos, jnp.concatenate([base_vel, jnp.zeros(12)])
+
+
+def _zero_metrics(level: jax.Array) -> dict[str, jax.Array]:
+    metrics = {f"reward/{name}": jnp.zeros(()) for name in rw.TERMS}
+    metrics.update({name: jnp.zeros(()) for name in METRIC_FLAGS})
+    metrics["terrain/level"] = level.astype(jnp.float32)
+    return metrics
+
+
+def _episode_model(params: EnvParams, rand: dr_lib.DomainRand) -> mjx.Model:
+    st = params.static
+    return dr_lib.apply_to_model(
+        params.model, rand, st.cfg.randomization, st.ids.terrain_geom, st.ids.trunk_body
+    )
+
+
+def _new_episode(params: EnvParams, key, level, column, forward: bool, base=None) -> EnvState:
+    """A fresh episode on tile (level, column): spawn, command, randomization, observation.
+
+    `base` is the mjx.Data to build on (default `params.data0`); only its inputs to the next
+    mjx.step (qpos, qvel, ctrl, warm start, time) are set unless `forward` recomputes the rest.
+    """
+    st = params.static
+    key_spawn, key_cmd, key_dr, key_push, key_obs, key = jax.random.split(key, 6)
+    level, column = jnp.asarray(level, jnp.int32), jnp.asarray(column, jnp.int32)
+    origin = terrain_lib.tile_origin(params.terrain, level, column)
+    qpos, qvel = _spawn(params, key_spawn, origin)
+    rand = dr_lib.sample(key_dr, params.rand)
+    base = params.data0 if base is None else base
+    data = base.replace(
+        qpos=qpos,
+        qvel=qvel,
+        ctrl=params.data0.ctrl,
+        qacc_warmstart=params.data0.qacc_warmstart,
+        time=params.data0.time,
+    )
+    if forward:
+        data = mjx.forward(_episode_model(params, rand), data)
+    command = _sample_command(key_cmd, params)
+    zeros12, zero_i = jnp.zeros(12), jnp.zeros((), jnp.int32)
+    extras = _extras(params, jnp.zeros(4, bool), jnp.zeros(4), rand)
+    obs = _observe(params, qpos, qvel, command, zeros12, _scan(params, qpos), extras, key_obs)
+    next_push = dr_lib.next_push_step(key_push, zero_i, params.rand, st.cfg.control_dt)
+    return EnvState(
+        data=data, obs=obs, final_obs=obs, reward=jnp.zeros(()),
+        terminated=jnp.zeros((), bool), truncated=jnp.zeros((), bool), command=command,
+        last_action=zeros12, last_last_action=zeros12, feet_air_time=jnp.zeros(4),
+        last_contact=jnp.zeros(4, bool), level=level, column=column, origin=origin,
+        commanded_distance=jnp.zeros(()), step_count=zero_i, next_push=next_push, rand=rand,
+        key=key, metrics=_zero_metrics(level), signals=Signals.zeros(),
+    )  # fmt: skip
+
+
+def reset(
+    params: EnvParams,
+    key: jax.Array,
+    column: jax.Array | None = None,
+    level: jax.Array | None = None,
+) -> EnvState:
+    """A new env (runs mjx.forward once).
+
+    Args:
+      params: EnvParams.
+      key: PRNG key.
+      column: [] int terrain column; None draws one uniformly (what `Env.bind` does).
+      level: [] int curriculum level; None draws one uniformly in [0, max_init_level].
+    """
+    st = params.static
+    key_col, key_level, key = jax.random.split(key, 3)
+    if column is None:
+        column = jax.random.randint(key_col, (), 0, st.num_cols)
+    if level is None:
+        top = jnp.minimum(params.max_init_level, st.num_levels - 1)
+        level = jax.random.randint(key_level, (), 0, top + 1)
+    return _new_episode(params, key, level, column, forward=True)
+
+
+def reset_batch(params: EnvParams, key: jax.Array, num_envs: int) -> EnvState:
+    """[num_envs] envs with columns spread evenly (env k -> column k * num_cols // num_envs)."""
+    key_assign, key = jax.random.split(key)
+    st = params.static
+    levels, cols = terrain_lib.random_assignment(
+        key_assign, num_envs, st.num_levels, st.num_cols, st.cfg.max_init_level
+    )
+    keys = jax.random.split(key, num_envs)
+    return jax.vmap(reset, in_axes=(None, 0, 0, 0))(params, keys, cols, levels)
+
+
+# ---------------------------------------------------------------------------------------------
+# Step.
+
+
+def _physics(params: EnvParams, model: mjx.Model, data: mjx.Data, action, rand):
+    """n_substeps mjx.step calls under PD control; returns (data, mean |tau qd| [12], tau)."""
+    target = params.default_pose + params.action_scale * action
+    kp, kd = params.kp * rand.kp_scale, params.kd * rand.kd_scale
+
+    def substep(_, carry):
+        data, power, _ = carry
+        q, qd = data.qpos[7:19], data.qvel[6:18]
+        tau = rand.motor_strength * (kp * (target - q) - kd * qd)
+        tau = jnp.clip(tau, -params.torque_limits, params.torque_limits)
+        data = mjx.step(model, data.replace(ctrl=tau))
+        return data, power + jnp.abs(tau * qd), tau
+
+    n = params.static.n_substeps
+    init = (data, jnp.zeros(12), jnp.zeros(12))
+    unroll = n if params.static.cfg.unroll_substeps else 1
+    data, power, tau = jax.lax.fori_loop(0, n, substep, init, unroll=unroll)
+    return data, power / n, tau
+
+
+def _push(params: EnvParams, state: EnvState, key: jax.Array):
+    """(data with a pushed base velocity, next push step, pushed flag)."""
+    key_push, key_next = jax.random.split(key)
+    pushed = (state.step_count >= state.next_push) & (params.rand.push_vel_xy > 0)
+    dv = jnp.where(pushed, dr_lib.push_velocity(key_push, params.rand), 0.0)
+    data = state.data.replace(qvel=state.data.qvel.at[:2].add(dv))
+    dt = params.static.cfg.control_dt
+    later = dr_lib.next_push_step(key_next, state.step_count, params.rand, dt)
+    return data, jnp.where(pushed, later, state.next_push), pushed
+
+
+def _endings(params: EnvParams, data: mjx.Data, signals: Signals, gravity, step_count):
+    """(terminated, truncated, {metric flag: bool})."""
+    st, cfg = params.static, params.static.cfg
+    qpos, qvel = data.qpos, data.qvel
+    physics_ok = jnp.all(jnp.isfinite(qpos)) & jnp.all(jnp.isfinite(qvel))
+    physics_ok &= jnp.max(jnp.abs(qvel)) < params.max_qvel
+    contact = signals.body_contact[0]
+    if cfg.terminate_on_thigh_contact:
+        contact |= jnp.any(signals.body_contact[1:5])
+    tilt = gravity[2] > params.tilt_gravity_z
+    terminated = ~physics_ok | contact | tilt
+    time_limit = step_count >= st.episode_steps
+    x_lo, x_hi, y_lo, y_hi = st.bounds
+    out = (qpos[0] < x_lo) | (qpos[0] > x_hi) | (qpos[1] < y_lo) | (qpos[1] > y_hi)
+    truncated = (time_limit | out) & ~terminated
+    flags = (contact, tilt & ~contact, ~physics_ok, time_limit & truncated, out & truncated)
+    return terminated, truncated, dict(zip(METRIC_FLAGS, flags))
+
+
+def _next_level(params: EnvParams, state: EnvState, qpos, command, distance_so_far, key):
+    """Curriculum level for the next episode (legged_gym's rule, terrain.update_levels).
+
+    The commanded distance is that of a full episode: the commanded travel so far plus the
+    current command for the time left (legged_gym's ||cmd|| * episode length when constant).
+    """
+    st = params.static
+    if not st.cfg.curriculum:
+        return state.level
+    distance = jnp.nan_to_num(jnp.linalg.norm(qpos[:2] - state.origin[:2]))
+    remaining = (st.episode_steps - state.step_count - 1) * st.cfg.control_dt
+    full = distance_so_far + jnp.linalg.norm(command[:2]) * remaining
+    return terrain_lib.update_levels(
+        state.level, distance, full, st.num_levels, key, tile_size=params.terrain.tile_size
+    )
+
+
+def _select(done: jax.Array, fresh: EnvState, stepped: EnvState) -> EnvState:
+    """Per-env tree select; the key is not selected (typed keys do not go through where)."""
+    picked = jax.tree.map(
+        lambda a, b: jnp.where(done, a, b), fresh.replace(key=None), stepped.replace(key=None)
+    )
+    return picked.replace(key=stepped.key)
+
+
+def step(params: EnvParams, state: EnvState, action: jax.Array) -> EnvState:
+    """One 50 Hz control step of one env; auto-resets it when terminated or truncated.
+
+    Args:
+      params: EnvParams (shared by all envs; vmap with in_axes None).
+      state: EnvState of this env.
+      action: [12] raw policy action (clipped to +-action_clip).
+    """
+    st, cfg = params.static, params.static.cfg
+    key, key_push, key_cmd, key_obs, key_reset, key_level = jax.random.split(state.key, 6)
+    action = jnp.clip(jnp.nan_to_num(action), -cfg.action_clip, cfg.action_clip)
+
+    # PHYSICS (after a push, if one is due)
+    data, next_push, pushed = _push(params, state, key_push)
+    prev_joint_vel = data.qvel[6:18]
+    data, power, tau = _physics(
+        params, _episode_model(params, state.rand), data, action, state.rand
+    )
+    qpos, qvel = data.qpos, data.qvel
+
+    # SENSE: base frame, elevation scan, feet, heightmap contact of the bodies.
+    lin_vel, ang_vel, gravity = sensing.base_frame(qpos, qvel)
+    scan_ground = _scan(params, qpos)
+    signals = sensing.sense(
+        data, params.terrain, st.ids, st.contact_rows, tau, st.foot_radius,
+        cfg.foot_contact_tol, cfg.collision_tol,
+    )  # fmt: skip
+    signals = signals.replace(base_height=jnp.nan_to_num(qpos[2] - jnp.mean(scan_ground)))
+
+    # REWARDS
+    inputs = rw.RewardInputs(
+        lin_vel=lin_vel, ang_vel=ang_vel, gravity=gravity, command=state.command,
+        joint_vel=qvel[6:18], prev_joint_vel=prev_joint_vel, power=power, action=action,
+        last_action=state.last_action, last_last_action=state.last_last_action,
+        base_height=signals.base_height, collisions=jnp.sum(signals.body_contact, dtype=float),
+        dt=jnp.asarray(cfg.control_dt, jnp.float32),
+    )  # fmt: skip
+    reward, terms = rw.compute(inputs, params.weights, params.reward_shape)
+    finite = jnp.isfinite(reward)
+    metrics = {f"reward/{n}": jnp.where(finite, v, 0.0) for n, v in terms.items()}
+    reward = jnp.where(finite, reward, 0.0)
+
+    # TERMINATION AND TRUNCATION
+    step_count = state.step_count + 1
+    terminated, truncated, flags = _endings(params, data, signals, gravity, step_count)
+    flags["push"] = pushed
+    metrics.update({n: f.astype(jnp.float32) for n, f in flags.items()})
+    metrics["terrain/level"] = state.level.astype(jnp.float32)
+
+    # COMMANDS: resampled after the reward, so the next observation shows the new one.
+    distance_so_far = state.commanded_distance + jnp.linalg.norm(state.command[:2]) * cfg.control_dt
+    resample = step_count % st.resample_steps == 0
+    command = jnp.where(resample, _sample_command(key_cmd, params), state.command)
+
+    # FEET: contact filtered over two steps, air time since lift-off (legged_gym).
+    air_time = (state.feet_air_time + cfg.control_dt) * ~(signals.foot_contact | state.last_contact)
+
+    # OBSERVATION
+    extras = _extras(params, signals.foot_contact, signals.foot_clearance, state.rand)
+    obs = _observe(params, qpos, qvel, command, action, scan_ground, extras, key_obs)
+    stepped = state.replace(
+        data=data, obs=obs, final_obs=obs, reward=reward, terminated=terminated,
+        truncated=truncated, command=command, last_action=action,
+        last_last_action=state.last_action, feet_air_time=air_time,
+        last_contact=signals.foot_contact, commanded_distance=distance_so_far,
+        step_count=step_count, next_push=next_push, key=key, metrics=metrics, signals=signals,
+    )  # fmt: skip
+
+    # AUTO-RESET: a fresh episode on the updated level, same column.
+    level = _next_level(params, state, qpos, command, distance_so_far, key_level)
+    # Built on the stepped data: the select then only touches the fields the reset changed.
+    fresh = _new_episode(params, key_reset, level, state.column, cfg.autoreset_forward, base=data)
+    fresh = fresh.replace(
+        final_obs=obs,
+        reward=reward,
+        terminated=terminated,
+        truncated=truncated,
+        metrics=metrics,
+        signals=signals,
+    )
+    return _select(terminated | truncated, fresh, stepped)
+
+
+# ---------------------------------------------------------------------------------------------
+# Building.
+
+
+def _params(cfg: EnvConfig, static: EnvStatic, mjx_model, data0, terrain_map) -> EnvParams:
+    f = lambda v: jnp.asarray(v, jnp.float32)
+    n, c = cfg.noise, cfg.commands
+    noise = np.concatenate(
+        [
+            np.full(3, n.lin_vel), np.full(3, n.ang_vel), np.full(3, n.gravity), np.zeros(3),
+            np.full(12, n.joint_pos), np.full(12, n.joint_vel), np.zeros(12),
+        ]
+    )  # fmt: skip
+    return EnvParams(
+        model=mjx_model, data0=data0, terrain=terrain_map,
+        weights={k: f(v) for k, v in cfg.reward_weights.as_dict().items()},
+        reward_shape=rw.RewardShape(f(cfg.tracking_sigma), f(cfg.base_height_target)),
+        default_pose=f(go1.DEFAULT_POSE), torque_limits=f(go1.TORQUE_LIMITS),
+        action_scale=f(cfg.action_scale), kp=f(cfg.kp), kd=f(cfg.kd),
+        command_ranges=f([c.lin_vel_x, c.lin_vel_y, c.yaw_rate]),
+        standing_share=f(c.standing_share), min_lin_vel=f(c.min_lin_vel),
+        noise_scale=f(n.level * noise),
+        rand=dr_lib.RandomizationParams.from_config(cfg.randomization),
+        spawn_xy=f(cfg.spawn_xy), spawn_yaw=f(cfg.spawn_yaw), init_base_vel=f(cfg.init_base_vel),
+        max_init_level=jnp.asarray(cfg.max_init_level, jnp.int32),
+        tilt_gravity_z=f(cfg.tilt_gravity_z), max_qvel=f(cfg.max_qvel), static=static,
+    )  # fmt: skip
+
+
+def with_terrain(params: EnvParams, terrain_map: terrain_lib.TerrainMap) -> EnvParams:
+    """Params on another map of the same shape (heights go into the mjx model too); jit-safe."""
+    model = go1.set_heights_mjx(params.model, params.static.hfield, terrain_map.heights)
+    return params.replace(terrain=terrain_map, model=model)
+
+
+def evaluation_params(params: EnvParams) -> EnvParams:
+    """The same params with noise, randomization and pushes off (no recompile)."""
+    return params.replace(
+        noise_scale=jnp.zeros_like(params.noise_scale), rand=params.rand.nominal()
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class Env:
+    """A built env: default params (static facts, mjx model, TerrainMap) and the host model."""
+
+    cfg: EnvConfig
+    terrain_cfg: terrain_lib.TerrainConfig
+    params: EnvParams
+    mj_model: mujoco.MjModel
+    hfield: go1.HFieldSpec
+
+    @property
+    def static(self) -> EnvStatic:
+        return self.params.static
+
+    @property
+    def terrain(self) -> terrain_lib.TerrainMap:
+        return self.params.terrain
+
+    @property
+    def policy_dim(self) -> int:
+        return POLICY_DIM
+
+    @property
+    def critic_dim(self) -> int:
+        return self.cfg.critic_dim
+
+    def bind(self, params: EnvParams | None = None) -> tuple[Callable, Callable]:
+        """(reset_fn(key), step_fn(state, action)) for types.py; reset draws the column."""
+        params = self.params if params is None else params
+        return (lambda key: reset(params, key)), (lambda state, a: step(params, state, a))
+
+
+def _stance(mj_model: mujoco.MjModel, ids: go1.ModelIds):
+    """Default-pose feet xy in the body frame [4, 2], stand height and foot radius, m."""
+    data = mujoco.MjData(mj_model)
+    data.qpos[:] = 0.0
+    data.qpos[3] = 1.0
+    data.qpos[list(ids.joint_qpos)] = go1.DEFAULT_POSE
+    mujoco.mj_kinematics(mj_model, data)
+    feet = data.site_xpos[list(ids.foot_sites)]
+    radius = float(mj_model.geom_size[ids.foot_geoms[0], 0])
+    foot_xy = tuple((float(x), float(y)) for x, y in feet[:, :2])
+    return foot_xy, float(-feet[:, 2].min() + radius), radius
+
+
+def make_env(
+    cfg: EnvConfig,
+    terrain_cfg: terrain_lib.TerrainConfig,
+    key: jax.Array,
+    terrain_map: terrain_lib.TerrainMap | None = None,
+) -> Env:
+    """Generates the terrain (or takes `terrain_map`), builds the models, ids and params."""
+    hfield = terrain_lib.hfield_spec(terrain_cfg)
+    if terrain_map is None:
+        terrain_map = terrain_lib.make_terrain(terrain_cfg, key)
+    mj_model, mjx_model = go1.build(hfield, heights=np.asarray(terrain_map.heights))
+    timestep = float(mj_model.opt.timestep)
+    n_sub = round(cfg.control_dt / timestep)
+    if n_sub < 1 or abs(n_sub * timestep - cfg.control_dt) > 1e-9:
+        raise ValueError(f"control_dt {cfg.control_dt} is not a multiple of {timestep}")
+    ids = go1.model_ids(mj_model)
+    foot_xy, stand, radius = _stance(mj_model, ids)
+    (rx, ry), (cx, cy) = hfield.extent, hfield.center
+    # The margin never reaches into the tile area (small maps have a thin border).
+    border = min(
+        rx - 0.5 * terrain_map.num_cols * terrain_map.tile_size,
+        ry - 0.5 * terrain_map.num_levels * terrain_map.tile_size,
+    )
+    m = min(cfg.bounds_margin, max(0.5 * border, 0.0))
+    static = EnvStatic(
+        cfg=cfg, ids=ids, hfield=hfield, n_substeps=n_sub,
+        episode_steps=round(cfg.episode_length_s / cfg.control_dt),
+        resample_steps=max(1, round(cfg.commands.resample_s / cfg.control_dt)),
+        num_levels=terrain_map.num_levels, num_cols=terrain_map.num_cols, foot_radius=radius,
+        stand_height=stand, foot_xy_body=foot_xy,
+        bounds=(cx - rx + m, cx + rx - m, cy - ry + m, cy + ry - m),
+        contact_rows=sensing.contact_rows(mjx_model, int(mj_model.opt.cone)),
+    )  # fmt: skip
+    data0 = mjx.make_data(mjx_model).replace(qpos=jnp.asarray(mj_model.qpos0, jnp.float32))
+    params = _params(cfg, static, mjx_model, data0, terrain_map)
+    return Env(cfg=cfg, terrain_cfg=terrain_cfg, params=params, mj_model=mj_model, hfield=hfield)

@@ -1,0 +1,278 @@
+"""Evaluation rollouts of an exported policy in the MJX env, as `gait.GaitRecord`s.
+
+    policy = load_policy("policy.npz")              # JaxPolicy: npz arrays as jnp, + meta
+    env = make_eval_env(policy.meta, terrain_cfg, key, seconds=10.0)
+    run = make_rollout(env, num_steps=500)          # jitted; compiles once per shapes
+    trace = run(env.params, policy.params, keys, columns, levels, commands)
+    record = to_gait_record(trace, env)             # [T, N, ...], alive until the first end
+
+The actor is the exported MLP rebuilt with jnp (deterministic mean, the frozen normalizer
+applied as in training: (obs - mean) / (std + eps)), so no orbax checkpoint is needed and the
+policy runs inside the same jitted `lax.scan` as the physics. Commands are held fixed for the
+whole episode by collapsing each env's command range to its command ([cmd, cmd], no standing
+share, no small-command zeroing): every (re)sample then returns exactly that command.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import typing
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from catwalk_jax import deploy
+from catwalk_jax import env as env_lib
+from catwalk_jax import gait
+from catwalk_jax import terrain as terrain_lib
+
+ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {
+    "elu": jax.nn.elu, "relu": jax.nn.relu, "tanh": jnp.tanh, "swish": jax.nn.silu,
+    "silu": jax.nn.silu,
+}  # fmt: skip
+
+
+@dataclasses.dataclass(frozen=True)
+class JaxPolicy:
+    """An exported actor: `params` (a pytree of jnp arrays), its activation and metadata."""
+
+    params: dict[str, Any]
+    activation: str
+    meta: dict
+
+    def act(self, obs: jax.Array) -> jax.Array:
+        """Deterministic action [..., 12] from policy observations [..., 48]."""
+        return actor_apply(self.activation, self.params, obs)
+
+
+def actor_apply(activation: str, params: dict[str, Any], obs: jax.Array) -> jax.Array:
+    """The exported MLP's mean: normalize (obs - mean) / (std + eps), hidden layers, linear out.
+
+    obs [..., 48] -> action [..., 12]; `params` as `JaxPolicy.params`.
+    """
+    x = (obs - params["obs_mean"]) / (params["obs_std"] + params["obs_eps"])
+    layers = list(zip(params["w"], params["b"]))
+    for i, (w, b) in enumerate(layers):
+        x = x @ w + b
+        if i < len(layers) - 1:
+            x = ACTIVATIONS[activation](x)
+    return x
+
+
+def load_policy(path: str) -> JaxPolicy:
+    """Read policy.npz (raises deploy.PolicyFileError on a missing or bad file)."""
+    pol = deploy.Policy.load(path)
+    if pol.obs_size != env_lib.POLICY_DIM or pol.weights[-1].shape[-1] != 12:
+        raise deploy.PolicyFileError(
+            f"{path}: actor maps {pol.obs_size} -> {pol.weights[-1].shape[-1]}, "
+            f"the env needs {env_lib.POLICY_DIM} -> 12"
+        )
+    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    params = {
+        "w": [f32(w) for w in pol.weights], "b": [f32(b) for b in pol.biases],
+        "obs_mean": f32(pol.obs_mean), "obs_std": f32(pol.obs_std), "obs_eps": f32(pol.obs_eps),
+    }  # fmt: skip
+    return JaxPolicy(params=params, activation=pol.meta["activation"], meta=pol.meta)
+
+
+# ---------------------------------------------------------------------------------------------
+# The evaluation env.
+
+
+def _from_dict(template: Any, values: dict) -> Any:
+    """`template` (a dataclass instance) with the fields present in `values` replaced;
+    nested dataclasses recurse, lists become tuples; unknown keys are ignored."""
+    changes = {}
+    for f in dataclasses.fields(template):
+        if f.name not in values:
+            continue
+        current, new = getattr(template, f.name), values[f.name]
+        if dataclasses.is_dataclass(current) and isinstance(new, dict):
+            changes[f.name] = _from_dict(current, new)
+        elif isinstance(new, list):
+            changes[f.name] = tuple(tuple(v) if isinstance(v, list) else v for v in new)
+        else:
+            changes[f.name] = new
+    return dataclasses.replace(template, **changes)
+
+
+def env_config_from_meta(meta: dict) -> env_lib.EnvConfig:
+    """The EnvConfig a policy was trained with (from its export metadata)."""
+    base = env_lib.EnvConfig()
+    if isinstance(meta.get("env_config"), dict):
+        return _from_dict(base, meta["env_config"])
+    keys = ("action_scale", "action_clip", "kp", "kd", "control_dt")
+    return dataclasses.replace(base, **{k: meta[k] for k in keys if k in meta})
+
+
+def eval_env_config(
+    cfg: env_lib.EnvConfig, seconds: float, noise: bool = False, dr: bool = False,
+    pushes: bool = False,
+) -> env_lib.EnvConfig:
+    """`cfg` for evaluation: no time-out within `seconds`, no curriculum, and observation
+    noise, domain randomization and pushes statically removed unless asked for."""
+    nominal = cfg.evaluation()
+    rand = cfg.randomization if dr else nominal.randomization
+    push = cfg.randomization.push_vel_xy if pushes else 0.0
+    return dataclasses.replace(
+        cfg,
+        episode_length_s=float(seconds) + 1.0,  # the rollout stops before any time-out
+        curriculum=False,
+        noise=cfg.noise if noise else nominal.noise,
+        randomization=dataclasses.replace(rand, push_vel_xy=push),
+    ).validate()
+
+
+def make_eval_env(
+    meta: dict, terrain_cfg: terrain_lib.TerrainConfig, key: jax.Array, seconds: float,
+    noise: bool = False, dr: bool = False, pushes: bool = False,
+    terrain_map: terrain_lib.TerrainMap | None = None,
+) -> env_lib.Env:
+    """The env a policy is evaluated in (its training config, adapted by `eval_env_config`)."""
+    cfg = eval_env_config(env_config_from_meta(meta), seconds, noise, dr, pushes)
+    return env_lib.make_env(cfg, terrain_cfg, key, terrain_map=terrain_map)
+
+
+# ---------------------------------------------------------------------------------------------
+# Rollout.
+
+
+class Trace(typing.NamedTuple):
+    """Per-step rollout record, time-major [T, N, ...] (signals: `sensing.Signals`)."""
+
+    signals: Any
+    qpos: jax.Array  # [T, N, nq] after the step (before any auto-reset)
+    command: jax.Array  # [T, N, 3] command the step ran under
+    terminated: jax.Array  # [T, N] bool
+    truncated: jax.Array  # [T, N] bool
+    causes: dict[str, jax.Array]  # [T, N] bool per env_lib.METRIC_FLAGS entry
+    added_mass: jax.Array  # [N] trunk mass added by randomization, kg
+    column: jax.Array  # [N] int32
+    level: jax.Array  # [N] int32
+
+
+def _fixed_command(params: env_lib.EnvParams, command: jax.Array) -> env_lib.EnvParams:
+    """Params whose command sampler always returns `command` [3]."""
+    return params.replace(
+        command_ranges=jnp.stack([command, command], axis=-1),
+        standing_share=jnp.zeros(()), min_lin_vel=jnp.zeros(()),
+    )  # fmt: skip
+
+
+@functools.lru_cache(maxsize=None)
+def make_rollout(activation: str, num_steps: int) -> Callable[..., Trace]:
+    """Jitted `run(env_params, policy_params, keys [N], columns [N], levels [N],
+    commands [N, 3]) -> Trace` of `num_steps` control steps of N vmapped episodes.
+
+    Cached per (activation, num_steps): policies and envs of equal shapes and static config
+    share one compiled program (the env's static facts are part of the params' treedef).
+    Robots spawn facing +x (spawn yaw range 0) at the env's random xy offset.
+    """
+    def one_env(params, policy_params, key, column, level, command):
+        params = _fixed_command(params, command).replace(spawn_yaw=jnp.zeros(()))
+        state = env_lib.reset(params, key, column=column, level=level)
+
+        def body(state, _):
+            action = actor_apply(activation, policy_params, state.obs.policy)
+            nxt = env_lib.step(params, state, action)
+            causes = {k: nxt.metrics[k] > 0 for k in env_lib.METRIC_FLAGS}
+            # A done env's qpos is already the next episode's spawn; records stop before it.
+            out = (nxt.signals, nxt.data.qpos, state.command, nxt.terminated, nxt.truncated,
+                   causes)  # fmt: skip
+            return nxt, out
+
+        _, (signals, qpos, cmd, term, trunc, causes) = jax.lax.scan(
+            body, state, None, length=num_steps
+        )
+        return signals, qpos, cmd, term, trunc, causes, state.rand.added_mass
+
+    batched = jax.vmap(one_env, in_axes=(None, None, 0, 0, 0, 0), out_axes=(1, 1, 1, 1, 1, 1, 0))
+
+    @jax.jit
+    def run(params, policy_params, keys, columns, levels, commands) -> Trace:
+        signals, qpos, cmd, term, trunc, causes, mass = batched(
+            params, policy_params, keys, columns, levels, commands
+        )
+        return Trace(signals, qpos, cmd, term, trunc, causes, mass, columns, levels)
+
+    return run
+
+
+def select_columns(
+    terrain_cfg: terrain_lib.TerrainConfig, terrain_map: terrain_lib.TerrainMap,
+    tile: str | None = None,
+) -> list[int]:
+    """Columns of type `tile` (all columns when None), nearest the field's centre first, so
+    that a few episodes walking along x have the most room before the border."""
+    names = terrain_lib.column_names(terrain_cfg)
+    cols = [c for c, n in enumerate(names) if tile is None or n == tile]
+    if not cols:
+        raise ValueError(f"no column of type {tile!r} in this terrain (types: "
+                         f"{', '.join(sorted(set(names)))})")  # fmt: skip
+    x = np.asarray(terrain_map.origins)[0, :, 0]
+    return sorted(cols, key=lambda c: (abs(float(x[c])), c))
+
+
+def run_episodes(
+    env: env_lib.Env, policy: JaxPolicy, num_steps: int, key: jax.Array,
+    columns: np.ndarray, levels: np.ndarray, commands: np.ndarray,
+) -> Trace:
+    """N episodes (one per entry of columns [N], levels [N], commands [N, 3]) on the host."""
+    run = make_rollout(policy.activation, num_steps)
+    keys = jax.random.split(key, len(columns))
+    trace = run(env.params, policy.params, keys, jnp.asarray(columns, jnp.int32),
+                jnp.asarray(levels, jnp.int32), jnp.asarray(commands, jnp.float32))  # fmt: skip
+    return jax.device_get(trace)
+
+
+def episode_ends(trace: Trace) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(alive [T, N], fell [T, N], end [N]) from a trace.
+
+    alive: steps before the first termination or truncation of each episode (that step shows
+    the fallen robot, or the next episode's spawn after an auto-reset, so it is excluded).
+    fell: True at the first end when it is a termination (contact, tilt, non-finite physics).
+    end: index of that first end, T when the episode ran to the end of the rollout.
+    """
+    term, trunc = np.asarray(trace.terminated, bool), np.asarray(trace.truncated, bool)
+    done = term | trunc
+    seen = np.cumsum(done, axis=0) > 0
+    first = done & (np.cumsum(done, axis=0) == 1)
+    end = np.where(done.any(axis=0), np.argmax(done, axis=0), done.shape[0])
+    return ~seen, first & term, end
+
+
+def end_causes(trace: Trace) -> dict[str, int]:
+    """Episodes by the reason of their first end: contact, tilt, non_finite, out_of_bounds."""
+    _, _, end = episode_ends(trace)
+    n = len(end)
+    out = {"terminate/contact": 0, "terminate/tilt": 0, "terminate/non_finite": 0,
+           "truncate/out_of_bounds": 0}  # fmt: skip
+    for i in range(n):
+        if end[i] < np.shape(trace.terminated)[0]:
+            for name in out:
+                out[name] += int(np.asarray(trace.causes[name])[end[i], i])
+    return {k.split("/")[1]: v for k, v in out.items()}
+
+
+def robot_mass(env: env_lib.Env) -> float:
+    """Nominal total mass of the robot, kg (every body but the world)."""
+    return float(np.sum(env.mj_model.body_mass[1:]))
+
+
+def to_gait_record(trace: Trace, env: env_lib.Env) -> gait.GaitRecord:
+    """The trace as a gait.GaitRecord [T, N, ...] (see `episode_ends` for alive and fell)."""
+    sig = trace.signals
+    alive, fell, _ = episode_ends(trace)
+    f = lambda x: np.asarray(x, np.float32)  # noqa: E731
+    return gait.GaitRecord(
+        contact=np.asarray(sig.foot_contact, bool), contact_force=f(sig.foot_force),
+        foot_pos=f(sig.foot_pos), foot_vel=f(sig.foot_vel), foot_clearance=f(sig.foot_clearance),
+        base_pos=f(sig.base_pos), base_rpy=f(sig.rpy), base_height=f(sig.base_height),
+        base_lin_vel=f(sig.base_lin_vel_yaw), yaw_rate=f(sig.base_ang_vel[..., 2]),
+        command=f(trace.command), joint_torque=f(sig.joint_torque), joint_vel=f(sig.joint_vel),
+        alive=alive, fell=fell, mass=robot_mass(env) + f(trace.added_mass),
+        dt=float(env.cfg.control_dt),
+    )  # fmt: skip

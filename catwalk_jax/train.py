@@ -1,0 +1,282 @@
+"""Train a Go1 policy: `python -m catwalk_jax.train experiment=NAME key=value ...`.
+
+    python -m catwalk_jax.train experiment=blind_rough ppo.num_envs=4096 iterations=1500
+    python -m catwalk_jax.train -m seed=0,1,2 hyper.learning_rate=1e-3,3e-4   # 6 runs
+    python -m catwalk_jax.train experiment=smoke num_seeds=4                  # 4 vmapped seeds
+    python -m catwalk_jax.train resume=runs/blind_rough-20261214-101500 iterations=3000
+
+Each run writes one folder: config.yaml (resolved), metrics.jsonl, tensorboard/, checkpoints/
+(orbax, every `checkpoint_every` iterations and at the end), policy.npz (the exported actor
+with its normalizer, see export.py) and summary.json. The host loop only logs and
+checkpoints between jitted chunks of `chunk_iterations` train steps; nothing in a chunk
+leaves the device. A user mistake gets a one-line error and exit code 2, before any folder is
+created or touched; non-finite training stops with exit code 3, keeping the last good
+checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from catwalk_jax import checkpoint as ckpt
+from catwalk_jax import config as config_lib
+from catwalk_jax import env as env_lib
+from catwalk_jax import ppo
+from catwalk_jax.config import ConfigError
+
+EXIT_USAGE = 2
+EXIT_NON_FINITE = 3
+
+
+class NonFiniteError(RuntimeError):
+    pass
+
+
+@dataclass
+class Trainer:
+    """Everything built from a resolved config: env, jitted functions, seeds."""
+
+    resolved: config_lib.Resolved
+    env: env_lib.Env
+    init: Any  # key -> TrainState (batched over seeds when num_seeds > 1)
+    train_step: Any
+    policy_fn: Any
+
+
+def build(resolved: config_lib.Resolved) -> Trainer:
+    key_terrain = jax.random.fold_in(jax.random.PRNGKey(resolved.train.seed), 1)
+    env = env_lib.make_env(resolved.env, resolved.terrain, key_terrain)
+    reset_fn, step_fn = env.bind()
+    init, train_step = ppo.make_train_step(reset_fn, step_fn, resolved.ppo, action_size=12)
+    num_seeds = resolved.train.num_seeds
+    hyper = resolved.hyper
+    if num_seeds > 1:
+        batched_hyper = ppo.batch_hyper(hyper, num_seeds)
+        init_one = init
+        init = lambda key: jax.vmap(init_one)(jax.random.split(key, num_seeds), batched_hyper)  # noqa: E731
+        train_step = jax.vmap(train_step)
+    else:
+        init_one = init
+        init = lambda key: init_one(key, hyper)  # noqa: E731
+    policy_fn = ppo.make_policy(resolved.ppo, ppo.env_sizes(reset_fn, 12))
+    return Trainer(resolved, env, init, train_step, policy_fn)
+
+
+def _prepare_new_dir(path: str) -> None:
+    if os.path.exists(path) and (not os.path.isdir(path) or os.listdir(path)):
+        raise ConfigError(f"out_dir {path!r} already exists and is not empty; "
+                          f"pick another out_dir or continue it with resume={path}")
+    try:
+        os.makedirs(path, exist_ok=True)
+        probe = os.path.join(path, ".write_test")
+        with open(probe, "w") as f:
+            f.write("ok")
+        os.remove(probe)
+    except OSError as err:
+        raise ConfigError(f"cannot write out_dir {path!r}: {err.strerror or err}") from None
+
+
+def _default_out_dir(experiment: str) -> str:
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    return os.path.join("runs", f"{experiment}-{stamp}")
+
+
+def _host_metrics(metrics: dict) -> dict[str, float]:
+    """Stacked [K] or [K, S] device metrics -> one float each (NaN-aware mean)."""
+    out = {}
+    for name, value in jax.device_get(metrics).items():
+        arr = np.asarray(value, np.float64)
+        finite = arr[np.isfinite(arr)]
+        if name == "episode/count":
+            out[name] = float(arr.sum())
+        else:
+            out[name] = float(finite.mean()) if finite.size else float("nan")
+    return out
+
+
+def _all_finite(state: ppo.TrainState) -> jax.Array:
+    leaves = jax.tree.leaves(state.params)
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
+
+
+_all_finite_jit = jax.jit(_all_finite)
+
+
+def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
+          raw_cfg: Any = None) -> dict:
+    """Run (or continue) one training run into `out_dir`. Returns the summary dict."""
+    cfg = resolved.train
+    trainer = build(resolved)
+    key = jax.random.PRNGKey(cfg.seed)
+    ckpt_dir = os.path.join(out_dir, "checkpoints")
+
+    start_iteration = 0
+    if resume:
+        abstract = jax.eval_shape(trainer.init, key)
+        start_iteration, state = ckpt.restore(ckpt_dir, abstract)
+        state = jax.device_put(state)
+    else:
+        _prepare_new_dir(out_dir)
+        with open(os.path.join(out_dir, "config.yaml"), "w") as f:
+            f.write(config_lib.to_yaml(raw_cfg))
+        state = None
+
+    from catwalk_jax.runlog import RunLogger  # tqdm/tensorboardX only once a run starts
+
+    log = RunLogger(out_dir, cfg.iterations, start_iteration, cfg.progress, cfg.tensorboard)
+    chunks: dict[int, Any] = {}
+    meta = {"experiment": cfg.experiment, "num_seeds": cfg.num_seeds}
+    summary: dict[str, Any] = {"experiment": cfg.experiment, "out_dir": out_dir}
+    t_start = time.time()
+    compile_s = 0.0
+    steady_steps, steady_s = 0, 0.0
+    last_saved = start_iteration if resume else None
+    try:
+        if state is None:
+            log.note("initialising envs and networks ...")
+            state = trainer.init(key)
+        iteration = start_iteration
+        metrics: dict[str, float] = {}
+        while iteration < cfg.iterations:
+            k = min(cfg.chunk_iterations, cfg.iterations - iteration)
+            first = k not in chunks
+            if first:
+                chunks[k] = ppo.make_train_chunk(trainer.train_step, k)
+                log.note(f"compiling the train step (XLA, {k} iterations per chunk) ...")
+            t0 = time.time()
+            state, device_metrics = chunks[k](state)
+            metrics = _host_metrics(device_metrics)
+            finite = bool(_all_finite_jit(state))
+            elapsed = time.time() - t0
+            iteration += k
+            env_steps = iteration * resolved.ppo.batch_size * cfg.num_seeds
+            if first:
+                compile_s += elapsed
+            else:
+                steady_steps += k * resolved.ppo.batch_size * cfg.num_seeds
+                steady_s += elapsed
+            metrics["train/sps"] = k * resolved.ppo.batch_size * cfg.num_seeds / elapsed
+            bad = [n for n in ("train/total_loss", "train/policy_loss", "train/value_loss")
+                   if n in metrics and not math.isfinite(metrics[n])]
+            if not finite or bad:
+                raise NonFiniteError(
+                    f"non-finite {'parameters' if not finite else bad[0]} at iteration "
+                    f"{iteration}; training stopped"
+                )
+            log.log(iteration, env_steps, metrics)
+            due = cfg.checkpoint_every and (iteration // cfg.checkpoint_every
+                                            > (iteration - k) // cfg.checkpoint_every)
+            if due or iteration >= cfg.iterations:
+                ckpt.save(ckpt_dir, iteration, state, meta)
+                last_saved = iteration
+        summary.update(_summary(resolved, state, metrics, time.time() - t_start, compile_s,
+                                steady_steps, steady_s, iteration))
+    except NonFiniteError as err:
+        where = (f"last good checkpoint: iteration {last_saved} in {ckpt_dir}"
+                 if last_saved is not None else "no checkpoint was saved yet")
+        log.note(f"error: {err}; {where}")
+        log.close()
+        raise
+    log.close()
+    _export(trainer, state, out_dir)
+    with open(os.path.join(out_dir, "summary.json"), "w") as f:
+        json.dump(summary, f, indent=1)
+    return summary
+
+
+def _summary(resolved, state, metrics, wall_s, compile_s, steady_steps, steady_s, iteration):
+    return {
+        "iterations": iteration,
+        "env_steps": iteration * resolved.ppo.batch_size * resolved.train.num_seeds,
+        "wall_s": round(wall_s, 2),
+        "first_chunk_s (compile + run)": round(compile_s, 2),
+        "steady_env_steps_per_s": round(steady_steps / steady_s, 1) if steady_s else None,
+        "device": jax.devices()[0].device_kind,
+        "final_metrics": {k: v for k, v in metrics.items() if math.isfinite(v)},
+    }
+
+
+def _export(trainer: Trainer, state, out_dir: str) -> None:
+    """Write the exported policy next to the run, if the export module is available."""
+    try:
+        from catwalk_jax import export
+    except ImportError:
+        return
+    export.export_from_train_state(trainer, state, os.path.join(out_dir, "policy.npz"))
+
+
+def _split_args(argv: list[str]) -> tuple[bool, list[str]]:
+    multirun = False
+    overrides = []
+    for arg in argv:
+        if arg in ("-m", "--multirun"):
+            multirun = True
+        elif arg in ("-h", "--help"):
+            print(__doc__)
+            print("experiments:", ", ".join(config_lib.experiment_names()))
+            raise SystemExit(0)
+        elif arg.startswith("-"):
+            raise ConfigError(f"unknown option {arg!r}; allowed: -m/--multirun, -h/--help")
+        else:
+            overrides.append(arg)
+    return multirun, overrides
+
+
+def _plan(overrides: list[str]) -> tuple[config_lib.Resolved, Any, str, bool]:
+    """Compose and validate one run; decide its folder. Touches no file."""
+    resume_dir = next((o.partition("=")[2] for o in overrides if o.startswith("resume=")), "")
+    if resume_dir:
+        base = config_lib.load_run_config(resume_dir)
+        rest = [o for o in overrides if not o.startswith(("resume=", "out_dir="))]
+        raw = config_lib.compose(rest, base=base)
+        raw.resume = resume_dir
+        raw.out_dir = resume_dir
+        latest = ckpt.latest_step(os.path.join(resume_dir, "checkpoints"))
+        if latest is None:
+            raise ConfigError(f"resume={resume_dir!r}: no checkpoint in {resume_dir}/checkpoints")
+    else:
+        raw = config_lib.compose(overrides)
+    resolved = config_lib.resolve(raw)
+    out_dir = resolved.train.out_dir or _default_out_dir(resolved.train.experiment)
+    raw.out_dir = out_dir
+    return resolved, raw, out_dir, bool(resume_dir)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    try:
+        multirun, overrides = _split_args(argv)
+        jobs = config_lib.expand_sweep(overrides) if multirun else [overrides]
+        if multirun:
+            root = next((o.partition("=")[2] for o in overrides if o.startswith("out_dir=")), "")
+            root = root or os.path.join("runs", time.strftime("multirun-%Y%m%d-%H%M%S"))
+            jobs = [[o for o in job if not o.startswith("out_dir=")]
+                    + [f"out_dir={os.path.join(root, str(i))}"] for i, job in enumerate(jobs)]
+        plans = [_plan(job) for job in jobs]  # validate every job before running any
+        for (resolved, raw, out_dir, resume), job in zip(plans, jobs):
+            if multirun:
+                print(f"[multirun] {' '.join(job)}", flush=True)
+            summary = train(resolved, out_dir, resume=resume, raw_cfg=raw)
+            print(f"done: {out_dir} ({summary.get('wall_s')} s, "
+                  f"{summary.get('steady_env_steps_per_s')} env steps/s)", flush=True)
+    except (ConfigError, ckpt.CheckpointError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except NonFiniteError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_NON_FINITE
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

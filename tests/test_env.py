@@ -1,0 +1,255 @@
+"""Go1 env: shapes, determinism, NaN-free rollouts, reward terms, collisions, resets, standing.
+
+One compiled vmapped reset and one compiled vmapped step (batch 4) are shared by every test;
+flat ground, evaluation settings and changed weights are all dynamic params, so no test
+compiles the step again (the last test checks that).
+"""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from catwalk_jax import env as go1_env
+from catwalk_jax import rewards as rw
+from catwalk_jax import terrain as terrain_lib
+
+B = 4
+TRACES = {"step": 0}
+
+
+def _counted_step(params, state, action):
+    TRACES["step"] += 1
+    return go1_env.step(params, state, action)
+
+
+STEP = jax.jit(jax.vmap(_counted_step, in_axes=(None, 0, 0)))
+RESET = jax.jit(jax.vmap(go1_env.reset, in_axes=(None, 0)))
+
+
+@pytest.fixture(scope="module")
+def env():
+    tcfg = terrain_lib.preset(
+        "blind_rough", tile_size=2.0, cell_size=0.1, num_levels=2, num_cols=2, border=1.0,
+        platform_size=1.0,
+    )  # fmt: skip
+    return go1_env.make_env(go1_env.EnvConfig(bounds_margin=0.5), tcfg, jax.random.key(0))
+
+
+@pytest.fixture(scope="module")
+def state0(env):
+    return RESET(env.params, jax.random.split(jax.random.key(1), B))
+
+
+@pytest.fixture(scope="module")
+def flat_params(env):
+    """Flat ground at z = 0, no noise, randomization or pushes, spawn near the tile centre."""
+    tm = env.terrain
+    flat = tm.replace(heights=jnp.zeros_like(tm.heights), origins=tm.origins.at[..., 2].set(0.0))
+    params = go1_env.evaluation_params(go1_env.with_terrain(env.params, flat))
+    return params.replace(spawn_xy=jnp.float32(0.2))
+
+
+def _finite(tree) -> bool:
+    return all(
+        bool(jnp.all(jnp.isfinite(x)))
+        for x in jax.tree.leaves(tree)
+        if jnp.issubdtype(x.dtype, jnp.floating)
+    )
+
+
+def _batch_set(x, i, value):
+    return x.at[i].set(value)
+
+
+def test_observation_shapes(env, state0):
+    assert state0.obs.policy.shape == (B, go1_env.POLICY_DIM) == (B, 48)
+    assert state0.obs.critic.shape == (B, env.critic_dim) == (B, 235)
+    assert state0.obs.depth.shape == (B, 0)
+    assert state0.final_obs.critic.shape == (B, 235)
+    assert dataclasses.replace(env.cfg, privileged_extras=True).critic_dim == 262
+    assert state0.signals.foot_pos.shape == (B, 4, 3)
+    assert state0.signals.body_contact.shape == (B, 9)
+    assert set(state0.metrics) >= {f"reward/{n}" for n in rw.TERMS}
+    # The stepped state has exactly the reset state's structure, shapes and dtypes (scan carry).
+    out = STEP(env.params, state0, jnp.zeros((B, 12)))
+    spec = lambda t: jax.tree.map(lambda x: (x.shape, x.dtype), t)
+    assert jax.tree.structure(out) == jax.tree.structure(state0)
+    assert spec(out.replace(key=None)) == spec(state0.replace(key=None))
+    # Policy obs layout: gravity at 6:9, command at 9:12, joints relative to the default pose.
+    np.testing.assert_allclose(state0.obs.critic[:, 6:9], [[0, 0, -1]] * B, atol=1e-5)
+    np.testing.assert_allclose(state0.obs.critic[:, 9:12], state0.command, atol=1e-6)
+    np.testing.assert_allclose(state0.obs.critic[:, 12:24], 0.0, atol=1e-6)
+
+
+def test_reset_is_deterministic(env):
+    keys = jax.random.split(jax.random.key(7), B)
+    a, b = RESET(env.params, keys), RESET(env.params, keys)
+    for x, y in zip(jax.tree.leaves(a.replace(key=None)), jax.tree.leaves(b.replace(key=None))):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    c = RESET(env.params, jax.random.split(jax.random.key(8), B))
+    assert not np.allclose(a.data.qpos[:, :2], c.data.qpos[:, :2])
+
+
+def test_random_actions_stay_finite_on_rough_terrain(env, state0):
+    state, resets = state0, 0
+    for i in range(200):
+        action = 1.5 * jax.random.normal(jax.random.key(100 + i), (B, 12))
+        action = action.at[0].multiply(20.0)  # far outside the clip range
+        state = STEP(env.params, state, action)
+        assert _finite((state.obs, state.final_obs, state.reward, state.signals, state.metrics))
+        resets += int(jnp.sum(state.terminated | state.truncated))
+    assert resets > 0  # the wild actions of env 0 end episodes, and they restart cleanly
+
+
+def test_zero_action_stands_on_flat_ground(env, flat_params):
+    """PD hold of the default pose for 2 s: no termination, steady height, weight on feet."""
+    state = RESET(flat_params, jax.random.split(jax.random.key(3), B))
+    heights, forces = [], []
+    for _ in range(100):
+        state = STEP(flat_params, state, jnp.zeros((B, 12)))
+        assert not bool(jnp.any(state.terminated | state.truncated))
+        heights.append(np.asarray(state.signals.base_height))
+        forces.append(np.asarray(state.signals.foot_force.sum(-1)))
+    heights = np.stack(heights)[50:]
+    assert np.all((heights > 0.28) & (heights < 0.36)), heights.mean()
+    assert np.ptp(heights, axis=0).max() < 0.01
+    assert bool(jnp.all(state.obs.critic[:, 8] < -0.99))  # upright
+    assert bool(jnp.all(state.signals.foot_contact))
+    assert float(jnp.abs(state.signals.foot_vel).max()) < 0.05
+    weight = 12.7 * 9.81
+    np.testing.assert_allclose(np.stack(forces)[50:].mean(), weight, rtol=0.15)
+    assert float(jnp.abs(state.metrics["reward/collision"]).max()) == 0.0
+
+
+def _inputs(**overrides) -> rw.RewardInputs:
+    z12 = jnp.zeros(12)
+    base = dict(
+        lin_vel=jnp.array([0.5, -0.2, 0.0]), ang_vel=jnp.array([0.0, 0.0, 0.3]),
+        gravity=jnp.array([0.0, 0.0, -1.0]), command=jnp.array([0.5, -0.2, 0.3]),
+        joint_vel=z12, prev_joint_vel=z12, power=z12, action=z12, last_action=z12,
+        last_last_action=z12, base_height=jnp.float32(0.31), collisions=jnp.float32(0.0),
+        dt=jnp.float32(0.02),
+    )  # fmt: skip
+    return rw.RewardInputs(**{**base, **overrides})
+
+
+def test_reward_terms_on_constructed_inputs():
+    shape = rw.RewardShape()
+    t = lambda name, **kw: float(rw.TERMS[name](_inputs(**kw), shape))
+    # Tracking: 1 at zero error, exp(-4 err^2) otherwise.
+    assert t("tracking_lin_vel") == pytest.approx(1.0)
+    assert t("tracking_ang_vel") == pytest.approx(1.0)
+    assert t("tracking_lin_vel", lin_vel=jnp.array([0.0, -0.2, 0.0])) == pytest.approx(np.exp(-1))
+    assert t("tracking_ang_vel", ang_vel=jnp.array([0.0, 0.0, 0.8])) == pytest.approx(np.exp(-1))
+    # Base height: 0 at the 0.31 m target, squared error otherwise.
+    assert t("base_height") == pytest.approx(0.0, abs=1e-12)
+    assert t("base_height", base_height=jnp.float32(0.21)) == pytest.approx(0.01, rel=1e-4)
+    assert t("lin_vel_z", lin_vel=jnp.array([1.0, 1.0, 0.5])) == pytest.approx(0.25)
+    assert t("ang_vel_xy", ang_vel=jnp.array([1.0, 2.0, 3.0])) == pytest.approx(5.0)
+    assert t("orientation") == pytest.approx(0.0)
+    assert t("orientation", gravity=jnp.array([0.6, 0.0, -0.8])) == pytest.approx(0.36)
+    # Joint acceleration by finite difference over dt: (0.02 / 0.02)^2 per joint.
+    assert t("joint_acc", joint_vel=jnp.full(12, 0.02)) == pytest.approx(12.0, rel=1e-4)
+    assert t("joint_power", power=jnp.arange(12.0)) == pytest.approx(66.0)
+    assert t("collision", collisions=jnp.float32(3.0)) == 3.0
+    ones = jnp.ones(12)
+    assert t("action_rate", action=ones) == pytest.approx(12.0)
+    assert t("smoothness", action=ones) == pytest.approx(12.0)
+    # A linear ramp of actions has a first difference but no second difference.
+    ramp = dict(action=2 * ones, last_action=ones, last_last_action=0 * ones)
+    assert t("action_rate", **ramp) == pytest.approx(12.0)
+    assert t("smoothness", **ramp) == pytest.approx(0.0)
+    # The total is sum_i w_i r_i dt and every term is reported.
+    weights = {k: jnp.float32(v) for k, v in rw.RewardWeights().as_dict().items()}
+    x = _inputs(collisions=jnp.float32(2.0), base_height=jnp.float32(0.21))
+    total, terms = rw.compute(x, weights, shape)
+    assert set(terms) == set(rw.TERMS)
+    assert float(total) == pytest.approx(sum(float(v) for v in terms.values()), rel=1e-6)
+    assert float(terms["collision"]) == pytest.approx(-10.0 * 2.0 * 0.02)
+    assert float(terms["tracking_lin_vel"]) == pytest.approx(4.5 * 0.02)
+    assert float(terms["base_height"]) == pytest.approx(-1.0 * 0.01 * 0.02, rel=1e-3)
+
+
+def test_collision_count_rises_when_a_calf_point_is_below_ground(env, state0):
+    params = env.params
+    xpos, xmat = state0.data.xpos[0], state0.data.xmat[0]  # reset ran mjx.forward
+    contacts = go1_env.body_contacts(params, xpos, xmat)
+    assert not bool(jnp.any(contacts))  # standing on its spawn, feet only
+    calf = env.static.ids.calf_bodies[0]  # FR calf
+    ground = terrain_lib.height_at(params.terrain, xpos[calf, :2])
+    low = xpos.at[calf, 2].set(ground + 0.005)  # the knee point now sits in the ground
+    contacts = go1_env.body_contacts(params, low, xmat)
+    assert contacts.tolist() == [False] * 5 + [True] + [False] * 3
+    trunk = env.static.ids.trunk_body
+    lower = low.at[trunk, 2].add(-1.0)
+    assert int(go1_env.body_contacts(params, lower, xmat).sum()) == 2
+
+
+def test_termination_truncation_and_selective_reset(env, state0):
+    state = state0
+    for _ in range(3):
+        state = STEP(env.params, state, jnp.zeros((B, 12)))
+    qpos, qvel = state.data.qpos, state.data.qvel
+    # env 0 reaches the time limit, standing still at its tile origin: level unchanged.
+    # env 1 is upside down, far short of its commanded distance: terminated and demoted.
+    # env 2 has exploded (NaN velocity): terminated, counted, reset, nothing NaN leaks out.
+    # env 3 carries on, and gets pushed this step.
+    qpos = qpos.at[1, 3:7].set(jnp.array([0.0, 1.0, 0.0, 0.0])).at[1, 2].add(0.2)
+    qvel = qvel.at[2, 0].set(jnp.nan)
+    state = state.replace(
+        data=state.data.replace(qpos=qpos, qvel=qvel),
+        step_count=_batch_set(state.step_count, 0, env.static.episode_steps - 1),
+        origin=_batch_set(state.origin, 0, jnp.append(qpos[0, :2], 0.0)),
+        command=_batch_set(state.command, 0, jnp.zeros(3)),
+        commanded_distance=state.commanded_distance.at[0].set(0.0).at[1].set(100.0),
+        level=_batch_set(state.level, 1, 1),
+        next_push=jnp.full(B, 10**6, jnp.int32).at[3].set(state.step_count[3]),
+    )
+    out = STEP(env.params, state, jnp.zeros((B, 12)))
+    assert out.truncated.tolist() == [True, False, False, False]
+    assert out.terminated.tolist() == [False, True, True, False]
+    m = {k: np.asarray(v) for k, v in out.metrics.items()}
+    assert m["truncate/time_limit"].tolist() == [1, 0, 0, 0]
+    assert m["terminate/non_finite"].tolist() == [0, 0, 1, 0]
+    assert m["terminate/contact"][1] + m["terminate/tilt"][1] == 1
+    assert m["push"].tolist() == [0, 0, 0, 1]
+    assert out.step_count.tolist() == [0, 0, 0, int(state.step_count[3]) + 1]
+    assert out.column.tolist() == state.column.tolist()
+    assert int(out.level[0]) == int(state.level[0]) and int(out.level[1]) == 0
+    assert _finite((out.obs, out.final_obs, out.reward, out.signals, out.data.qpos, out.data.qvel))
+    # final_obs keeps the pre-reset observation; for the running env it is the observation.
+    np.testing.assert_array_equal(out.final_obs.critic[3], out.obs.critic[3])
+    assert not np.allclose(out.final_obs.critic[0], out.obs.critic[0])
+    assert float(jnp.abs(out.data.qpos[3, :2] - state.data.qpos[3, :2]).max()) < 0.1
+    np.testing.assert_allclose(out.data.qpos[1, 4:6], 0.0, atol=1e-6)  # reset upright, yaw only
+    np.testing.assert_array_equal(out.last_action[:3], 0.0)
+
+
+def test_command_sampling_respects_ranges(env):
+    keys = jax.random.split(jax.random.key(5), 2000)
+    cmds = np.asarray(jax.vmap(go1_env._sample_command, in_axes=(0, None))(keys, env.params))
+    lo, hi = np.asarray(env.params.command_ranges).T
+    assert np.all(cmds >= lo) and np.all(cmds <= hi)
+    standing = np.all(cmds == 0.0, axis=1).mean()
+    assert 0.05 < standing < 0.2  # standing_share 0.1
+    xy = np.linalg.norm(cmds[:, :2], axis=1)
+    assert np.all((xy == 0.0) | (xy >= 0.2))
+
+
+def test_evaluation_config_turns_everything_off():
+    cfg = go1_env.EnvConfig().evaluation()
+    assert cfg.noise.level == 0.0
+    r = cfg.randomization
+    assert not (r.friction or r.added_mass or r.com_offset)
+
+
+def test_step_compiles_once(env, state0, flat_params):
+    """Other params values (weights, flat ground, eval settings) and states reuse one trace."""
+    STEP(env.params, state0, jnp.zeros((B, 12)))
+    weights = {k: v * 2.0 for k, v in env.params.weights.items()}
+    out = STEP(env.params.replace(weights=weights), state0, jnp.ones((B, 12)))
+    STEP(flat_params, out, jnp.zeros((B, 12)))
+    assert TRACES["step"] == 1

@@ -1,0 +1,152 @@
+"""The training command: configs, outputs, resume, sweeps and clear errors."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+from catwalk_jax import checkpoint as ckpt
+from catwalk_jax import config as config_lib
+from catwalk_jax import train
+
+SMOKE = ["experiment=smoke", "tensorboard=true"]
+
+
+@pytest.mark.parametrize("name", config_lib.experiment_names())
+def test_every_experiment_composes(name):
+    resolved = config_lib.resolve(config_lib.compose([f"experiment={name}"]))
+    assert resolved.train.experiment == name
+    assert resolved.ppo.batch_size % resolved.ppo.num_minibatches == 0
+
+
+def test_vision_rough_triples_tracking_weights():
+    base = config_lib.resolve(config_lib.compose(["experiment=blind_rough"])).env.reward_weights
+    vision = config_lib.resolve(config_lib.compose(["experiment=vision_rough"])).env.reward_weights
+    assert vision.tracking_lin_vel == pytest.approx(3 * base.tracking_lin_vel)
+    assert vision.tracking_ang_vel == pytest.approx(3 * base.tracking_ang_vel)
+
+
+def test_sweep_expands_to_cartesian_product():
+    jobs = config_lib.expand_sweep(["seed=0,1,2", "hyper.learning_rate=1e-3,3e-4", "iterations=5"])
+    assert len(jobs) == 6
+    assert ["seed=2", "hyper.learning_rate=0.0003", "iterations=5"] in jobs
+
+
+def _final_params(run_dir):
+    meta = ckpt.read_meta(os.path.join(run_dir, "checkpoints"))
+    assert meta["latest_step"] > 0
+    resolved = config_lib.resolve(config_lib.load_run_config(run_dir))
+    trainer = train.build(resolved)
+    abstract = jax.eval_shape(trainer.init, jax.random.PRNGKey(resolved.train.seed))
+    step, state = ckpt.restore(os.path.join(run_dir, "checkpoints"), abstract)
+    return step, jax.tree.leaves(state.params)
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("runs") / "smoke")
+    assert train.main(SMOKE + [f"out_dir={out}", "iterations=4"]) == 0
+    return out
+
+
+def test_smoke_writes_every_output(smoke_run):
+    files = set(os.listdir(smoke_run))
+    assert {"config.yaml", "metrics.jsonl", "tensorboard", "checkpoints", "policy.npz",
+            "summary.json"} <= files
+    assert any(f.startswith("events.") for f in os.listdir(os.path.join(smoke_run, "tensorboard")))
+    lines = [json.loads(x) for x in open(os.path.join(smoke_run, "metrics.jsonl"))]
+    assert [r["iteration"] for r in lines] == [1, 2, 3, 4]
+    assert all(np.isfinite(r["train/value_loss"]) for r in lines)
+    summary = json.load(open(os.path.join(smoke_run, "summary.json")))
+    assert summary["iterations"] == 4 and summary["env_steps"] == 4 * 16
+    steps = sorted(int(s) for s in os.listdir(os.path.join(smoke_run, "checkpoints")) if s.isdigit())
+    assert steps[-1] == 4
+
+
+def test_interrupt_and_resume_matches_uninterrupted(smoke_run, tmp_path):
+    interrupted = str(tmp_path / "interrupted")
+    assert train.main(SMOKE + [f"out_dir={interrupted}", "iterations=2"]) == 0
+    assert train.main([f"resume={interrupted}", "iterations=4"]) == 0
+    step_a, resumed = _final_params(interrupted)
+    step_b, straight = _final_params(smoke_run)
+    assert step_a == step_b == 4
+    for a, b in zip(resumed, straight):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_multirun_and_vmapped_seeds(tmp_path):
+    root = str(tmp_path / "sweep")
+    assert train.main(["-m", "experiment=smoke", "seed=0,1", "iterations=1", "tensorboard=false",
+                       f"out_dir={root}"]) == 0
+    assert sorted(os.listdir(root)) == ["0", "1"]
+    p0 = json.load(open(os.path.join(root, "0", "summary.json")))
+    p1 = json.load(open(os.path.join(root, "1", "summary.json")))
+    assert p0["final_metrics"]["train/value_loss"] != p1["final_metrics"]["train/value_loss"]
+    seeds = str(tmp_path / "seeds")
+    assert train.main(["experiment=smoke", "num_seeds=2", "iterations=1", "tensorboard=false",
+                       f"out_dir={seeds}"]) == 0
+    assert os.path.isfile(os.path.join(seeds, "policy.npz"))
+
+
+def _expect_usage_error(args, capsys, needle):
+    assert train.main(args) == train.EXIT_USAGE
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and needle in err[0], err
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["experiment=nope"], "'nope'"),
+    (["experiment=smoke", "no_such_key=1"], "no_such_key"),
+    (["experiment=smoke", "ppo.num_envs=0"], "num_envs=0"),
+    (["experiment=smoke", "ppo.num_envs=3", "ppo.num_minibatches=5"], "num_minibatches=5"),
+    (["experiment=smoke", "terrain.columns=[[flat,1.0],[rails,-0.5]]"], "-0.5"),
+    (["experiment=smoke", "resume=/nonexistent/run"], "/nonexistent/run"),
+    (["--frobnicate"], "--frobnicate"),
+])
+def test_bad_input_is_one_line_exit_2(args, needle, capsys, tmp_path):
+    _expect_usage_error(args, capsys, needle)
+
+
+def test_unwritable_and_existing_out_dir_are_refused_untouched(smoke_run, tmp_path, capsys):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    _expect_usage_error(SMOKE + [f"out_dir={blocker}/run"], capsys, "cannot write")
+    before = sorted(os.listdir(smoke_run))
+    _expect_usage_error(SMOKE + [f"out_dir={smoke_run}"], capsys, "already exists")
+    assert sorted(os.listdir(smoke_run)) == before
+
+
+def test_corrupted_checkpoint_is_refused_untouched(smoke_run, tmp_path, capsys):
+    run = str(tmp_path / "damaged")
+    shutil.copytree(smoke_run, run)
+    step_dir = os.path.join(run, "checkpoints", "4")
+    for root, _, files in os.walk(step_dir):
+        for name in files:
+            with open(os.path.join(root, name), "wb") as f:
+                f.write(b"garbage")
+    snapshot = {os.path.join(r, f): os.path.getmtime(os.path.join(r, f))
+                for r, _, fs in os.walk(run) for f in fs}
+    _expect_usage_error([f"resume={run}", "iterations=6"], capsys, "damaged")
+    after = {os.path.join(r, f): os.path.getmtime(os.path.join(r, f))
+             for r, _, fs in os.walk(run) for f in fs}
+    assert after == snapshot
+
+
+def test_non_finite_training_stops_with_exit_3(tmp_path, capsys):
+    out = str(tmp_path / "diverge")
+    code = train.main(SMOKE + [f"out_dir={out}", "iterations=3", "ppo.lr_schedule=fixed",
+                               "hyper.learning_rate=1e30", "hyper.max_grad_norm=1e30"])
+    assert code == train.EXIT_NON_FINITE
+    assert "non-finite" in capsys.readouterr().err
+
+
+def test_cli_entry_point_runs_as_module(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "catwalk_jax.train", "experiment=smoke",
+                           "ppo.num_envs=-1"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().startswith("error: ") and len(proc.stderr.strip().splitlines()) == 1
