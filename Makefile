@@ -11,6 +11,12 @@ STAMP := $(VENV)/.installed
 setup: $(STAMP)
 
 $(STAMP): pyproject.toml
+	@# Offscreen rendering for the evaluation videos: Mesa's EGL/OSMesa on a machine without a
+	@# GPU. Best effort: needs root and apt; without them video falls back or says why.
+	@if command -v apt-get >/dev/null 2>&1 && [ "$$(id -u)" = 0 ] && ! dpkg -s libosmesa6 >/dev/null 2>&1; then \
+	  (apt-get install -y -q --no-install-recommends libosmesa6 libegl1 libgl1-mesa-dri >/dev/null 2>&1 || \
+	   (apt-get update -q >/dev/null 2>&1 && apt-get install -y -q --no-install-recommends libosmesa6 libegl1 libgl1-mesa-dri >/dev/null 2>&1)) \
+	  || echo "note: could not install libosmesa6; videos need EGL or OSMesa"; fi
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[dev]'

@@ -27,6 +27,7 @@ import numpy as np
 from mujoco import mjx
 
 from catwalk_jax import env as go1_env
+from catwalk_jax import sensing
 from catwalk_jax import terrain as terrain_lib
 
 
@@ -100,7 +101,7 @@ def physics_rollout(steps: int, recompute_pd: bool):
 def queries_rollout(steps: int):
     def one(params, state):
         data = state.data
-        yaw = go1_env.quat_to_rpy(data.qpos[3:7])[2]
+        yaw = sensing.quat_to_rpy(data.qpos[3:7])[2]
         scan = terrain_lib.elevation_scan(params.terrain, data.qpos[:3], yaw)
         feet = terrain_lib.height_at(params.terrain, data.site_xpos[:4, :2])
         bodies = go1_env.body_contacts(params, data.xpos, data.xmat)
@@ -143,7 +144,7 @@ def make(terrain: str, full: bool):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 64, 256])
-    parser.add_argument("--terrain", nargs="+", default=["flat", "blind_rough"])
+    parser.add_argument("--terrain", nargs="*", default=["flat", "blind_rough"])
     parser.add_argument("--steps", type=int, default=50, help="control steps per scan")
     parser.add_argument("--breakdown-batch", type=int, default=256, help="0 to skip")
     parser.add_argument("--breakdown-terrain", default="blind_rough")

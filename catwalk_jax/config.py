@@ -48,9 +48,11 @@ class TrainConfig:
     experiment: str = "none"  # name of the experiments/*.yaml file that was applied
     seed: int = 0
     num_seeds: int = 1  # >1: that many seeds vmapped in one process
+    num_devices: int = 0  # data-parallel devices, envs split across them (0: all local ones)
     iterations: int = 100  # PPO iterations (train steps) in total
     chunk_iterations: int = 10  # train steps per jitted chunk: log/checkpoint granularity
     checkpoint_every: int = 100  # iterations between checkpoints (0: only at the end)
+    time_limit_min: float = 0.0  # stop cleanly (checkpoint, export) after this long; 0: none
     out_dir: str = ""  # default: runs/<experiment>-<timestamp>
     resume: str = ""  # a run folder to continue from its last checkpoint
     progress: bool = True  # console progress bar
@@ -149,6 +151,8 @@ def resolve(cfg: Any) -> Resolved:
             raise ConfigError(f"{name}={getattr(obj, name)} must be >= 1")
     if obj.checkpoint_every < 0:
         raise ConfigError(f"checkpoint_every={obj.checkpoint_every} must be >= 0")
+    if obj.num_devices < 0:
+        raise ConfigError(f"num_devices={obj.num_devices} must be >= 0 (0: all local devices)")
     section = obj.terrain
     overrides = {f.name: _tuples(getattr(section, f.name))
                  for f in dataclasses.fields(terrain_lib.TerrainConfig)

@@ -45,12 +45,16 @@ def _elu(x):
     return np.where(x > 0, x, np.expm1(np.minimum(x, 0.0)))
 
 
+def _swish(x):
+    return x * 0.5 * (1.0 + np.tanh(0.5 * x))  # x * sigmoid(x), no overflow for large |x|
+
+
 _ACTIVATIONS = {
     "elu": _elu,
     "relu": lambda x: np.maximum(x, 0.0),
     "tanh": np.tanh,
-    "swish": lambda x: x / (1.0 + np.exp(-x)),
-    "silu": lambda x: x / (1.0 + np.exp(-x)),
+    "swish": _swish,
+    "silu": _swish,
 }
 
 
@@ -148,7 +152,9 @@ class Policy:
         """Deterministic action (the Gaussian mean) for obs [..., 48] -> [..., 12]."""
         obs = np.asarray(obs, np.float64)
         if obs.shape[-1] != self.obs_size:
-            raise ValueError(f"observation has {obs.shape[-1]} entries, policy wants {self.obs_size}")
+            raise ValueError(
+                f"observation has {obs.shape[-1]} entries, policy wants {self.obs_size}"
+            )
         x = (obs - self.obs_mean) / (self.obs_std + self.obs_eps)
         act = _ACTIVATIONS[self.meta["activation"]]
         for i, (w, b) in enumerate(zip(self.weights, self.biases)):

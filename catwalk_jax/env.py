@@ -289,7 +289,10 @@ def _endings(params: EnvParams, data: mjx.Data, signals: Signals, gravity, step_
     x_lo, x_hi, y_lo, y_hi = st.bounds
     out = (qpos[0] < x_lo) | (qpos[0] > x_hi) | (qpos[1] < y_lo) | (qpos[1] > y_hi)
     truncated = (time_limit | out) & ~terminated
-    flags = (contact, tilt & ~contact, ~physics_ok, time_limit & truncated, out & truncated)
+    # Exactly one termination cause is flagged: non-finite, else contact, else tilt.
+    contact &= physics_ok
+    flags = (contact, tilt & ~contact & physics_ok, ~physics_ok, time_limit & truncated,
+             out & truncated & ~time_limit)  # fmt: skip
     return terminated, truncated, dict(zip(METRIC_FLAGS, flags))
 
 
@@ -475,7 +478,7 @@ class Env:
         return (lambda key: reset(params, key)), (lambda state, a: step(params, state, a))
 
 
-def _stance(mj_model: mujoco.MjModel, ids: go1.ModelIds):
+def stance(mj_model: mujoco.MjModel, ids: go1.ModelIds):
     """Default-pose feet xy in the body frame [4, 2], stand height and foot radius, m."""
     data = mujoco.MjData(mj_model)
     data.qpos[:] = 0.0
@@ -486,6 +489,9 @@ def _stance(mj_model: mujoco.MjModel, ids: go1.ModelIds):
     radius = float(mj_model.geom_size[ids.foot_geoms[0], 0])
     foot_xy = tuple((float(x), float(y)) for x, y in feet[:, :2])
     return foot_xy, float(-feet[:, 2].min() + radius), radius
+
+
+_stance = stance  # older name, still used by play.py
 
 
 def make_env(
@@ -504,7 +510,7 @@ def make_env(
     if n_sub < 1 or abs(n_sub * timestep - cfg.control_dt) > 1e-9:
         raise ValueError(f"control_dt {cfg.control_dt} is not a multiple of {timestep}")
     ids = go1.model_ids(mj_model)
-    foot_xy, stand, radius = _stance(mj_model, ids)
+    foot_xy, stand, radius = stance(mj_model, ids)
     (rx, ry), (cx, cy) = hfield.extent, hfield.center
     # The margin never reaches into the tile area (small maps have a thin border).
     border = min(
@@ -523,4 +529,8 @@ def make_env(
     )  # fmt: skip
     data0 = mjx.make_data(mjx_model).replace(qpos=jnp.asarray(mj_model.qpos0, jnp.float32))
     params = _params(cfg, static, mjx_model, data0, terrain_map)
+    # Uncommitted leaves everywhere (put_model commits its arrays): params edited later with
+    # fresh jnp values (evaluation_params, with_terrain, overrides) then hit the same
+    # executable instead of a second compile for a different argument placement.
+    params = jax.tree.map(lambda x: jnp.asarray(np.asarray(x)), params)
     return Env(cfg=cfg, terrain_cfg=terrain_cfg, params=params, mj_model=mj_model, hfield=hfield)

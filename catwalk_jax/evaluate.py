@@ -8,8 +8,8 @@
 Keys (key=value; `policy` may repeat, as PATH or NAME=PATH):
   terrain=PRESET (flat)   tile=TYPE level=K|max (all columns, level 0)   terrain.FIELD=VALUE
   episodes=N (4)  seconds=S (10)  commands=vx:vy:wz,... (1:0:0,0.5:0:0,0.5:0:0.5,0:0.5:0)
-  noise=, dr=, pushes= (false)  video=true  video_seconds=8  sweep=false  sweep_levels=0,4,9
-  seed=0  out=DIR (outputs/eval-<time>)  overwrite=false
+  noise=, dr=, pushes= (false)  warmup_s=1  video=true  video_seconds=8
+  sweep=false  sweep_levels=0,4,9  seed=0  out=DIR (outputs/eval-<time>)  overwrite=false
 Episode i runs command i mod len(commands) on the i-th selected column (nearest the centre
 first), facing +x. Noise, domain randomization and pushes are off unless switched on.
 
@@ -60,6 +60,7 @@ class EvalSettings:
     dr: bool = False
     pushes: bool = False
     video: bool = True
+    warmup_s: float = 1.0  # gait metrics skip the first min(warmup_s, seconds / 2)
     video_seconds: float = 8.0
     sweep: bool = False  # success per (column type, level) over the whole preset
     sweep_levels: tuple[int, ...] | None = None  # default: 3 levels from easiest to hardest
@@ -78,6 +79,8 @@ class EvalSettings:
         for name in ("seconds", "video_seconds"):
             if not getattr(self, name) > 0:
                 raise EvalError(f"{name}={getattr(self, name)!r} must be > 0")
+        if not self.warmup_s >= 0:
+            raise EvalError(f"warmup_s={self.warmup_s!r} must be >= 0")
         if not self.commands or any(len(c) != 3 for c in self.commands):
             raise EvalError("commands must be a non-empty list of (vx, vy, yaw rate)")
         cfg = self.terrain_config()
@@ -102,9 +105,11 @@ class EvalSettings:
             raise EvalError(f"level={self.level!r} must be an integer in 0..{top} or 'max'")
         return level
 
-    @property
-    def num_steps(self) -> int:
-        return max(1, round(self.seconds / 0.02))
+    def num_steps(self, control_dt: float = 0.02) -> int:
+        return max(1, round(self.seconds / control_dt))
+
+    def warmup_steps(self, control_dt: float = 0.02) -> int:
+        return round(min(self.warmup_s, self.seconds / 2) / control_dt)
 
 
 @dataclasses.dataclass
@@ -158,93 +163,53 @@ def _cmd_label(cmd) -> str:
     return "vx={:g} vy={:g} wz={:g}".format(*cmd)
 
 
-def _subset(record, episodes: Sequence[int]):
-    """The record restricted to the given episodes (axis 1)."""
-    idx = np.asarray(episodes)
-    fields = {f.name: np.asarray(getattr(record, f.name))[:, idx]
-              for f in dataclasses.fields(record) if f.name not in ("mass", "dt")}  # fmt: skip
-    mass = np.broadcast_to(np.asarray(record.mass), (record.shape[1],))[idx]
-    return record.replace(mass=mass, **fields)
-
-
-def _group_stats(fell: np.ndarray, alive: np.ndarray, groups: Sequence, dt: float) -> dict:
-    """{group: episodes, falls, success_rate, survival_time_s} over the episodes of each group."""
-    out = {}
-    for g in dict.fromkeys(groups):
-        sel = np.asarray([x == g for x in groups])
-        falls = int(fell[:, sel].any(axis=0).sum())
-        out[str(g)] = {"episodes": int(sel.sum()), "falls": falls,
-                       "success_rate": 1.0 - falls / sel.sum(),
-                       "survival_time_s": float(alive[:, sel].sum(axis=0).mean() * dt)}
-    return out
-
-
 def _evaluate_policy(name, path, policy, env, settings, columns, level, terrain_cfg, key):
-    """One policy's rollouts -> (record, report, metrics entry, trace)."""
+    """One policy's rollouts -> (trace, record, report, metrics entry)."""
     from catwalk_jax import gait, rollout
 
     n = settings.episodes
-    cols = np.asarray([columns[i % len(columns)] for i in range(n)])
-    cmds = np.asarray([settings.commands[i % len(settings.commands)] for i in range(n)])
+    cols = [columns[i % len(columns)] for i in range(n)]
+    cmds = _episode_commands(settings)
+    steps = settings.num_steps(env.cfg.control_dt)
     t0 = time.time()
-    trace = rollout.run_episodes(env, policy, settings.num_steps, key, cols, np.full(n, level),
+    trace = rollout.run_episodes(env, policy, steps, key, np.asarray(cols), np.full(n, level),
                                  cmds)  # fmt: skip
     rollout_s = time.time() - t0
-    record = rollout.to_gait_record(trace, env)
+    record = rollout.to_gait_record(trace, env, settings.warmup_steps(env.cfg.control_dt))
     report = gait.compute_metrics(record)
+    labels = [_cmd_label(c) for c in cmds]
+    per_cmd = {
+        label: gait.json_safe(gait.compute_metrics(rollout.subset(
+            record, [i for i in range(n) if labels[i] == label])).scalars)
+        for label in dict.fromkeys(labels)
+    }  # fmt: skip
     types = terrain_lib.column_names(terrain_cfg)
-    per_cmd = {}
-    for cmd in dict.fromkeys(map(tuple, cmds.tolist())):
-        sub = [i for i in range(n) if tuple(cmds[i]) == cmd]
-        per_cmd[_cmd_label(cmd)] = gait.json_safe(gait.compute_metrics(_subset(record, sub)).scalars)
-    alive, fell = np.asarray(record.alive), np.asarray(record.fell)
     entry = {
         "path": str(path), "experiment": policy.meta.get("experiment"),
         "trained_terrain": policy.meta.get("terrain_preset"),
         "iterations": policy.meta.get("iterations"),
         "scalars": gait.json_safe(report.scalars), "ends": rollout.end_causes(trace),
-        "by_type": _group_stats(fell, alive, [types[c] for c in cols], record.dt),
-        "per_command": per_cmd, "rollout_s (first call includes compile)": round(rollout_s, 2),
+        "by_type": rollout.group_stats(trace, [types[c] for c in cols], record.dt),
+        "by_command": rollout.group_stats(trace, labels, record.dt), "per_command": per_cmd,
+        "rollout_s": round(rollout_s, 2),
     }  # fmt: skip
-    _log(f"{name}: {n} episodes x {settings.seconds:g} s in {rollout_s:.1f} s; success "
-         f"{report.scalars['success_rate']:.0%}, walk {report.scalars['gait_share_walk']:.0%}, "
-         f"pronk {report.scalars['gait_share_pronk']:.0%}")  # fmt: skip
-    return record, report, entry, trace
+    sc = report.scalars
+    _log(f"{name}: {n} episodes x {settings.seconds:g} s in {rollout_s:.1f} s "
+         f"(the first also compiles); success {sc['success_rate']:.0%}, walk strides "
+         f"{sc['gait_share_walk']:.0%}, pronk {sc['gait_share_pronk']:.0%}")  # fmt: skip
+    return trace, record, report, entry
 
 
-def _sweep(policy, env, settings, terrain_cfg, terrain_map, key) -> list[dict]:
-    """Success per (column type, level): `episodes` episodes each, reusing one compile."""
-    from catwalk_jax import rollout
-
-    levels = settings.sweep_levels
-    if levels is None:
-        levels = sorted({int(round(x)) for x in np.linspace(0, terrain_cfg.num_levels - 1, 3)})
-    diff = terrain_lib.difficulties(terrain_cfg)
-    rows = []
-    n = settings.episodes
-    for tile in dict.fromkeys(terrain_lib.column_names(terrain_cfg)):
-        cols = rollout.select_columns(terrain_cfg, terrain_map, tile)
-        for level in levels:
-            key, sub = _split(key)
-            c = np.asarray([cols[i % len(cols)] for i in range(n)])
-            cmds = np.asarray([settings.commands[i % len(settings.commands)] for i in range(n)])
-            trace = rollout.run_episodes(env, policy, settings.num_steps, sub, c,
-                                         np.full(n, level), cmds)  # fmt: skip
-            alive, fell, _ = rollout.episode_ends(trace)
-            stats = _group_stats(fell, alive, [0] * n, env.cfg.control_dt)["0"]
-            param = terrain_lib.PARAMETER_OF.get(tile)
-            value = terrain_lib.defining_parameter(terrain_cfg, tile, diff[level]) if param else None
-            rows.append({"type": tile, "level": int(level), "difficulty": float(diff[level]),
-                         "parameter": param, "value": None if value is None else float(value),
-                         **stats, "ends": rollout.end_causes(trace)})  # fmt: skip
-    return rows
+def _episode_commands(settings: EvalSettings) -> np.ndarray:
+    """[episodes, 3]: command i mod len(commands) for episode i."""
+    c = settings.commands
+    return np.asarray([c[i % len(c)] for i in range(settings.episodes)], np.float32)
 
 
-def _split(key):
-    import jax
-
-    key, sub = jax.random.split(key)
-    return key, sub
+def _sweep_levels(settings: EvalSettings, terrain_cfg) -> list[int]:
+    if settings.sweep_levels is not None:
+        return list(settings.sweep_levels)
+    return sorted({int(round(x)) for x in np.linspace(0, terrain_cfg.num_levels - 1, 3)})
 
 
 def evaluate(
@@ -274,7 +239,7 @@ def evaluate(
     try:
         settings = (settings or EvalSettings(**kwargs)).validate()
     except TypeError as err:
-        raise EvalError(str(err)) from None
+        raise EvalError(str(err).splitlines()[0]) from None
     names = _policy_names(policies)
     if not names:
         raise EvalError("no policy given (policy=PATH)")
@@ -283,40 +248,37 @@ def evaluate(
     t_start = time.time()
     terrain_cfg = settings.terrain_config()
     level = settings.level_index(terrain_cfg)
-    key = jax.random.PRNGKey(settings.seed)
-    key_terrain, key_env, key_eval, key_sweep = jax.random.split(key, 4)
-    terrain_map = terrain_lib.make_terrain(terrain_cfg, key_terrain)
+    key_terrain, key_env, key_eval, key_sweep = jax.random.split(
+        jax.random.PRNGKey(settings.seed), 4
+    )
+    terrain_map = terrain_lib.make_terrain(terrain_cfg, key_terrain)  # shared by all policies
     columns = rollout.select_columns(terrain_cfg, terrain_map, settings.tile)
     envs, records, reports, traces = {}, {}, {}, {}
     metrics: dict[str, Any] = {"settings": _settings_json(settings, terrain_cfg, level),
                                "policies": {}}  # fmt: skip
-    cache: dict[Any, Any] = {}  # one env per distinct evaluation EnvConfig
+    built: dict[Any, Any] = {}  # one env per distinct evaluation EnvConfig
+    _log(f"{len(loaded)} policies x {settings.episodes} episodes x {settings.seconds:g} s; "
+         "the first rollout compiles (about a minute on CPU) ...")  # fmt: skip
+    flags = (settings.seconds, settings.noise, settings.dr, settings.pushes)
     for name, policy in loaded.items():
-        cfg = rollout.eval_env_config(rollout.env_config_from_meta(policy.meta), settings.seconds,
-                                      settings.noise, settings.dr, settings.pushes)  # fmt: skip
-        if cfg not in cache:
-            cache[cfg] = rollout.make_eval_env(
-                policy.meta, terrain_cfg, key_env, settings.seconds, settings.noise,
-                settings.dr, settings.pushes, terrain_map=terrain_map,
-            )  # fmt: skip
-        envs[name] = cache[cfg]
-        if len(loaded) == 1 or name == next(iter(loaded)):
-            _log(f"rollouts of {settings.episodes} episodes x {settings.num_steps} steps "
-                 f"(the first call compiles, about a minute on CPU) ...")  # fmt: skip
-        rec, rep, entry, trace = _evaluate_policy(name, names[name], policy, envs[name],
-                                                  settings, columns, level, terrain_cfg,
-                                                  key_eval)  # fmt: skip
-        records[name], reports[name], traces[name] = rec, rep, trace
-        metrics["policies"][name] = entry
+        cfg = rollout.eval_env_config(rollout.env_config_from_meta(policy.meta), *flags)
+        if cfg not in built:
+            built[cfg] = rollout.make_eval_env(policy.meta, terrain_cfg, key_env, *flags,
+                                               terrain_map=terrain_map)  # fmt: skip
+        env = envs[name] = built[cfg]
+        traces[name], records[name], reports[name], entry = _evaluate_policy(
+            name, names[name], policy, env, settings, columns, level, terrain_cfg, key_eval
+        )
         if settings.sweep:
-            entry["sweep"] = _sweep(policy, envs[name], settings, terrain_cfg, terrain_map,
-                                    key_sweep)  # fmt: skip
+            entry["sweep"] = rollout.sweep(
+                env, policy, terrain_cfg, _sweep_levels(settings, terrain_cfg),
+                settings.num_steps(env.cfg.control_dt), _episode_commands(settings), key_sweep,
+            )  # fmt: skip
+        metrics["policies"][name] = entry
     metrics["timing"] = {"rollouts_s": round(time.time() - t_start, 2)}
     files: list[pathlib.Path] = []
     if out is not None:
-        from catwalk_jax import eval_report
-
-        files = eval_report.write_outputs(out, metrics, records, reports, traces, envs, settings)
+        files = write_outputs(out, metrics, records, reports, traces, envs, settings)
     return EvalResults(settings, metrics, records, reports, out, files)
 
 
@@ -324,10 +286,154 @@ def _settings_json(settings: EvalSettings, terrain_cfg, level: int) -> dict:
     d = dataclasses.asdict(settings)
     d["terrain_overrides"] = dict(settings.terrain_overrides)
     d["level"] = level
-    d["num_steps"] = settings.num_steps
+    d["commands"] = [list(c) for c in _episode_commands(settings)[: len(settings.commands)]]
     d["columns"] = list(terrain_lib.column_names(terrain_cfg))
     d["num_levels"] = terrain_cfg.num_levels
     return d
+
+
+# ---------------------------------------------------------------------------------------------
+# Outputs.
+
+
+def _render_model(env, base_xy: np.ndarray, margin: float = 3.0):
+    """A MjModel whose heightfield is only the patch of the map around `base_xy` [T, 2]
+    (+ margin): rendering cost grows with the triangles drawn, and a full map of 1M cells
+    takes about 1.5 s a frame in software GL, a patch under 0.1 s."""
+    from catwalk_jax import model as go1
+
+    spec, heights = env.hfield, np.asarray(env.terrain.heights)
+    lo = np.floor((base_xy.min(0) - margin - (spec.origin_x, spec.origin_y)) / spec.cell_size)
+    hi = np.ceil((base_xy.max(0) + margin - (spec.origin_x, spec.origin_y)) / spec.cell_size)
+    (ix0, iy0), (ix1, iy1) = np.maximum(lo, 0).astype(int), hi.astype(int) + 1
+    ix1, iy1 = min(ix1, spec.ncol), min(iy1, spec.nrow)
+    if ix1 - ix0 < 2 or iy1 - iy0 < 2:
+        return env.mj_model
+    patch = dataclasses.replace(
+        spec, nrow=iy1 - iy0, ncol=ix1 - ix0, origin_x=spec.origin_x + ix0 * spec.cell_size,
+        origin_y=spec.origin_y + iy0 * spec.cell_size,
+    )  # fmt: skip
+    model = go1.build_mj_model(patch)
+    go1.set_heights_mj(model, patch, heights[iy0:iy1, ix0:ix1])
+    return model
+
+
+def _video(path, name, trace, env, record, settings) -> dict:
+    """MP4 of episode 0 (until its first end, at most video_seconds) and a still frame."""
+    from catwalk_jax import rollout, video
+
+    end = int(rollout.episode_ends(trace)[2][0])  # a done step's qpos is the next spawn
+    steps = max(1, min(end, round(settings.video_seconds / record.dt)))
+    qpos = np.asarray(trace.qpos)[:steps, 0]
+    qpos = qpos[::VIDEO_EVERY]
+    cmd = _cmd_label(np.asarray(trace.command)[0, 0])
+    labels = [f"{name}  t={i * VIDEO_EVERY * record.dt:4.1f} s  {cmd}" for i in range(len(qpos))]
+    width, height = VIDEO_SIZE
+    model = _render_model(env, qpos[:, :2])
+    frames = video.render_frames(model, qpos, width=width, height=height, labels=labels)
+    fps = 1.0 / (record.dt * VIDEO_EVERY)
+    video.write_video(path / f"{name}.mp4", frames, fps=fps)
+    video.save_frame(path / f"{name}_frame.png", frames[min(len(frames) - 1, int(2 * fps))])
+    return {"file": f"{name}.mp4", "frames": len(frames), "fps": fps,
+            "still": f"{name}_frame.png"}  # fmt: skip
+
+
+def _sweep_table(metrics: dict) -> str:
+    names = [n for n, e in metrics["policies"].items() if "sweep" in e]
+    if not names:
+        return ""
+    rows = ["| type | level | parameter | " + " | ".join(names) + " |",
+            "|---|---:|---|" + "---:|" * len(names)]  # fmt: skip
+    first = metrics["policies"][names[0]]["sweep"]
+    for i, row in enumerate(first):
+        param = "" if row["parameter"] is None else f"{row['parameter']} {row['value']:.3g}"
+        cells = []
+        for n in names:
+            r = metrics["policies"][n]["sweep"][i]
+            cells.append(f"{r['success_rate']:.0%} ({r['falls']}/{r['episodes']} falls)")
+        rows.append(f"| {row['type']} | {row['level']} | {param} | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
+def _report(metrics: dict, images: dict[str, list[str]]) -> str:
+    from catwalk_jax import plots
+
+    s = metrics["settings"]
+    names = list(metrics["policies"])
+    table = plots.comparison_table({n: metrics["policies"][n]["scalars"] for n in names})
+    flags = ", ".join(f"{k} {'on' if s[k] else 'off'}" for k in ("noise", "dr", "pushes"))
+    tile = s["tile"] or "every column"
+    lines = [
+        "# Gait evaluation", "",
+        f"Terrain `{s['terrain']}` ({tile}, level {s['level']} of 0..{s['num_levels'] - 1}); "
+        f"{s['episodes']} episodes x {s['seconds']:g} s per policy; commands (vx, vy, yaw rate) "
+        f"{', '.join(_cmd_label(c) for c in s['commands'])}, one per episode in turn; {flags}. "
+        "An episode succeeds when the robot does not fall (trunk or thigh contact, tilt); "
+        f"gait metrics skip the first {min(s['warmup_s'], s['seconds'] / 2):g} s.", "",
+        "| policy | file | trained on | falls | ends |", "|---|---|---|---:|---|",
+    ]  # fmt: skip
+    for n, e in metrics["policies"].items():
+        ends = ", ".join(f"{k} {v}" for k, v in e["ends"].items() if v) or "none"
+        falls = int(e["scalars"]["falls"] or 0)
+        lines.append(f"| {n} | `{e['path']}` | {e['trained_terrain'] or '?'} | "
+                     f"{falls}/{s['episodes']} | {ends} |")  # fmt: skip
+    lines += ["", "## Metrics (all episodes)", "", table, ""]
+    sweep = _sweep_table(metrics)
+    if sweep:
+        lines += ["## Success per terrain type and level", "", sweep, ""]
+    for title, items in images.items():
+        lines += [f"## {title}", ""] + [x for item in items for x in (item, "")]
+    return "\n".join(lines)
+
+
+def write_outputs(out, metrics, records, reports, traces, envs, settings) -> list[pathlib.Path]:
+    """Plots, videos, metrics.json and report.md into `out`; returns the files written."""
+    from catwalk_jax import plots, video
+
+    t0 = time.time()
+    start = 2.0 if settings.seconds >= 4.0 else 0.0  # skip the start from standing
+    scalars = {n: reports[n].scalars for n in records}
+    footfall, trajectories = [], []
+    for n, rec in records.items():
+        footfall.append(plots.plot_footfall(rec, out / f"{n}_footfall.png", report=reports[n],
+                                            start_s=start))  # fmt: skip
+        trajectories.append(plots.plot_foot_trajectories(
+            rec, out / f"{n}_foot_trajectories.png", start_s=start))  # fmt: skip
+    target = next(iter(envs.values())).cfg.base_height_target
+    shared = [plots.plot_base_height(records, out / "base_height.png", target=target),
+              plots.plot_symmetry(scalars, out / "symmetry.png"),
+              plots.plot_gait_shares(scalars, out / "gait_shares.png")]  # fmt: skip
+    files = footfall + trajectories + shared
+    images = {
+        f"Footfall diagrams (episode 0, from {start:g} s)": [f"![{p.stem}]({p.name})" for p in footfall],
+        f"Foot trajectories (episode 0, from {start:g} s)":
+            [f"![{p.stem}]({p.name})" for p in trajectories],
+        "Base height, symmetry, gait classes": [f"![{p.stem}]({p.name})" for p in shared],
+    }  # fmt: skip
+    if settings.video:
+        try:
+            videos = []
+            for n in records:
+                info = _video(out, n, traces[n], envs[n], records[n], settings)
+                metrics["policies"][n]["video"] = info
+                files += [out / info["file"], out / info["still"]]
+                videos.append(f"[![{n}]({info['still']})]({info['file']}) `{info['file']}`")
+            images["Videos (episode 0; click a still for the MP4)"] = videos
+        except video.RenderingUnavailable as err:
+            _log(f"no video: {err}")
+            metrics["video_error"] = str(err)
+    metrics["timing"]["outputs_s"] = round(time.time() - t0, 2)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=1, default=_json_default))
+    (out / "report.md").write_text(_report(metrics, images))
+    return files + [out / "metrics.json", out / "report.md"]
+
+
+def _json_default(x):
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return str(x)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -402,7 +508,7 @@ def parse_args(argv: Sequence[str]) -> tuple[dict[str, str], str | None, bool, E
             fields[key] = _bool(key, value)
         elif key in ("episodes", "seed"):
             fields[key] = _number(key, value, int)
-        elif key in ("seconds", "video_seconds"):
+        elif key in ("seconds", "video_seconds", "warmup_s"):
             fields[key] = _number(key, value)
         elif key == "level":
             fields[key] = value if value == "max" else _number(key, value, int)

@@ -76,7 +76,10 @@ def init_stats(size: int) -> RunningStats:
 
 
 def update_stats(
-    stats: RunningStats, batch: jax.Array, until_count: int | None = None
+    stats: RunningStats,
+    batch: jax.Array,
+    until_count: int | None = None,
+    axis_name: str | None = None,
 ) -> RunningStats:
     """Merges a batch of samples into the statistics.
 
@@ -85,6 +88,9 @@ def update_stats(
       batch: [..., D] samples; every leading axis (time, envs) is pooled.
       until_count: freeze once `stats.count >= until_count` (rsl_rl's `until`): the batch that
         crosses the threshold is still merged, later batches are ignored. None never freezes.
+      axis_name: a mapped axis (inside `jax.shard_map`) whose devices each hold an equal part
+        of the batch: the moments are pooled over it, so every device merges the same
+        statistics as one device would from the concatenated batch.
 
     Returns:
       The merged statistics.
@@ -99,14 +105,19 @@ def update_stats(
             f"normalizer batch shape {batch.shape} does not end in the feature size {size}"
         )
     x = jnp.reshape(batch, (-1, size)).astype(jnp.float32)
-    n_b = x.shape[0]
+    n_b = x.shape[0] * (1 if axis_name is None else jax.lax.axis_size(axis_name))
     if n_b == 0:
         return stats
+
+    def mean(y):  # over the (global) batch; equal parts per device
+        y = jnp.mean(y, axis=0)
+        return y if axis_name is None else jax.lax.pmean(y, axis_name)
+
     # Moments of the batch shifted by the current mean: delta = mean_b - mean_a comes out
     # directly, without subtracting two large, rounded means.
     shifted = x - stats.mean
-    delta = jnp.mean(shifted, axis=0)
-    var_b = jnp.mean(jnp.square(shifted - delta), axis=0)
+    delta = mean(shifted)
+    var_b = mean(jnp.square(shifted - delta))
 
     n_a = jnp.minimum(stats.count, _MAX_COUNT - n_b)
     w = n_b / (n_a.astype(jnp.float32) + n_b)
@@ -143,13 +154,15 @@ def update_obs_normalizer(
     until_count: int | None = None,
     update_policy: bool = True,
     update_critic: bool = True,
+    axis_name: str | None = None,
 ) -> ObsNormalizer:
-    """Merges a batch of observations ([..., P] and [..., C]) into both statistics."""
+    """Merges a batch of observations ([..., P] and [..., C]) into both statistics (pooled
+    over `axis_name` when given, see `update_stats`)."""
     policy, critic = normalizer.policy, normalizer.critic
     if update_policy:
-        policy = update_stats(policy, obs.policy, until_count)
+        policy = update_stats(policy, obs.policy, until_count, axis_name)
     if update_critic:
-        critic = update_stats(critic, obs.critic, until_count)
+        critic = update_stats(critic, obs.critic, until_count, axis_name)
     return ObsNormalizer(policy=policy, critic=critic)
 
 

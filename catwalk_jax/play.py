@@ -5,32 +5,30 @@
     python -m catwalk_jax.play policy=FILE viewer=true        # keyboard velocity commands
     python -m catwalk_jax.play policy=FILE compare_mjx=true   # C MuJoCo vs MJX, side by side
 
-Options (key=value): policy (required), terrain (a terrain preset, default flat), seconds (20),
-out (default: <policy dir>/play_<terrain>), command (vx,vy,yaw_rate; default 0.5,0,0), level
-(0) and column (default the middle one) of the spawn tile, yaw (spawn yaw, rad, 0), video (true),
-video_every (2: 25 fps), viewer (false), compare_mjx (false), seed (0: terrain key),
-solver_iterations (default: the model's), terrain.FIELD=VALUE (any TerrainConfig field).
+Options (key=value): policy (required); terrain (preset, flat); seconds (20; the viewer runs
+until closed unless given); out (<policy dir>/play_<terrain>); command (vx,vy,yaw_rate:
+0.5,0,0); level (0) and column (middle) of the spawn tile; yaw (spawn, rad: 0); video (true);
+video_every (2: 25 fps); viewer; compare_mjx; seed (terrain key: 0); solver_iterations (C
+model only; default the model's); terrain.FIELD=VALUE (any TerrainConfig field).
 
-This is the sim-to-sim check: the policy, trained in MJX, runs in C MuJoCo, whose constraint
-solver and heightfield collision are separate implementations. Everything else is the training
-env's: the same Go1 model and terrain map (terrain.make_terrain + model.build_mj_model), the
-spawn rule (feet spawn_clearance above the highest ground under them, default pose, zero
-velocity), the 48-d observation (deploy.build_observation on qpos/qvel, as env._observe), one
-policy call per control_dt (0.02 s) and the PD law tau = clip(Kp (q* - q) - Kd qd) recomputed
-at every 0.004 s physics step, with the gains, scale and clip of the policy file. A fall
-(trunk/thigh ground contact from the heightmap, tilt, exploding physics: env._endings) or
-leaving the field ends an episode; the robot respawns and the run goes on until `seconds`.
-
-Outputs in `out`: metrics.json (falls, tracking error, gait class shares and every scalar of
-gait.compute_metrics on the rollout's GaitRecord; foot contact as in the env: C MuJoCo normal
-force > 1 N or the sphere within foot_contact_tol of the ground), video.mp4 (video.render_video),
-and with compare_mjx also compare.json. Viewer keys: Up/Down vx +-0.1, PageUp/PageDown vy +-0.1,
-Left/Right yaw rate +-0.1, Home zero. Bad input: a one-line error and exit code 2.
+The sim-to-sim check: the policy, trained in MJX, runs in C MuJoCo, whose constraint solver and
+heightfield collision are separate implementations. All else is the training env's own
+(rollout.make_eval_env: the policy's EnvConfig without noise, randomization or pushes): Go1
+model, terrain map, spawn rule, sensing (sensing.sense, heightmap body contact), the 48-d
+observation (deploy.build_observation on qpos/qvel, as env._observe), one policy call per
+control_dt and the PD law recomputed at every 0.004 s mj_step, with the file's gains, scale and
+clip. A fall (env._endings' rule) or leaving the field ends an episode; the robot respawns and
+the run goes on. Outputs in `out`: metrics.json (falls, tracking error, gait class shares, every
+gait.compute_metrics scalar; foot contact: normal force > 1 N or sphere within
+foot_contact_tol of the ground), video.mp4, and compare.json with compare_mjx. Viewer keys:
+Up/Down vx, PageUp/PageDown vy, Left/Right yaw rate (+-0.1), Home: stop. Bad input: a one-line
+error, exit code 2.
 """
 
 from __future__ import annotations
 
 import ast
+import contextlib
 import dataclasses
 import json
 import math
@@ -39,17 +37,28 @@ import sys
 import time
 from typing import Any, NamedTuple
 
+import jax
+import jax.numpy as jnp
+import mujoco
 import numpy as np
 
+from catwalk_jax import env as env_lib
+from catwalk_jax import gait
+from catwalk_jax import model as go1
+from catwalk_jax import rollout, sensing
+from catwalk_jax import terrain as terrain_lib
 from catwalk_jax.deploy import Policy, PolicyFileError, build_observation
 
 EXIT_USAGE = 2
-COMPARE_KEYS = ("falls", "fall_rate", "episodes", "survival_time_s", "track_err_xy",
-                "track_err_yaw", "speed_mean", "base_height_mean", "base_height_std",
-                "flight_share", "duty_factor", "stride_length", "clearance", "num_strides")
+DEFAULT_SECONDS = 20.0
+COMPARE_KEYS = ("falls", "episodes", "survival_time_s", "track_err_xy", "track_err_yaw",
+                "speed_mean", "base_height_mean", "base_height_std", "flight_share",
+                "duty_factor", "stride_length", "clearance", "num_strides")  # fmt: skip
+# GLFW key codes -> (command index, change): Up, Down, PageUp, PageDown, Left, Right.
 GLFW_KEYS = {265: (0, 0.1), 264: (0, -0.1), 266: (1, 0.1), 267: (1, -0.1), 263: (2, 0.1),
-             262: (2, -0.1)}  # Up, Down, PageUp, PageDown, Left, Right
+             262: (2, -0.1)}  # fmt: skip
 GLFW_HOME = 268
+COMMAND_LIMITS = np.array([[-1.5, 1.5], [-1.0, 1.0], [-2.0, 2.0]])
 
 
 class PlayError(ValueError):
@@ -60,10 +69,10 @@ class PlayError(ValueError):
 class PlayConfig:
     policy: str
     terrain: str = "flat"
-    terrain_overrides: tuple = ()
-    seconds: float = 20.0
+    terrain_overrides: tuple = ()  # ((TerrainConfig field, value), ...)
+    seconds: float | None = None  # None: 20 s headless, until closed in the viewer
     out: str = ""
-    command: tuple[float, float, float] = (0.5, 0.0, 0.0)
+    command: tuple = (0.5, 0.0, 0.0)
     level: int = 0
     column: int | None = None
     yaw: float = 0.0
@@ -76,104 +85,43 @@ class PlayConfig:
 
 
 # ---------------------------------------------------------------------------------------------
-# The scene: terrain, model, spawn rule, sensing (shared by the C MuJoCo and MJX rollouts).
-
-
-def env_config_of(policy: Policy):
-    """The EnvConfig the policy was trained with (from its header), with its PD/action fields."""
-    from catwalk_jax import env as env_lib
-
-    def rebuild(default, values):
-        if not isinstance(values, dict):
-            return default
-        changes = {}
-        for f in dataclasses.fields(default):
-            if f.name not in values:
-                continue
-            old, new = getattr(default, f.name), values[f.name]
-            if dataclasses.is_dataclass(old):
-                changes[f.name] = rebuild(old, new)
-            elif isinstance(old, tuple):
-                changes[f.name] = tuple(new)
-            elif isinstance(old, (bool, int, float, str)) and isinstance(new, (bool, int, float)):
-                changes[f.name] = type(old)(new)
-        return dataclasses.replace(default, **changes)
-
-    m = policy.meta
-    cfg = rebuild(env_lib.EnvConfig(), m.get("env_config", {}))
-    return dataclasses.replace(cfg, action_scale=m["action_scale"], action_clip=m["action_clip"],
-                               kp=m["kp"], kd=m["kd"], control_dt=m["control_dt"])
+# The scene: the training env's own build (terrain, models, ids, spawn geometry, bounds).
 
 
 @dataclasses.dataclass
 class Scene:
-    terrain_cfg: Any
-    terrain_map: Any  # terrain.TerrainMap
-    mj_model: Any
-    ids: Any
-    env_cfg: Any
-    origin: np.ndarray  # [3] spawn tile origin
+    env: env_lib.Env  # rollout.make_eval_env: the policy's EnvConfig without noise/DR/pushes
     level: int
     column: int
-    stand_height: float
-    foot_xy: np.ndarray  # [4, 2] default-pose feet, body frame
-    foot_radius: float
-    bounds: tuple[float, float, float, float]
-    n_substeps: int
-    mass: float
+    origin: np.ndarray  # [3] spawn tile origin
+
+    @property
+    def mj_model(self) -> mujoco.MjModel:
+        return self.env.mj_model
 
 
 def build_scene(cfg: PlayConfig, policy: Policy) -> Scene:
-    """Terrain map and C MuJoCo model; raises PlayError on a bad terrain or tile."""
-    import jax
-
-    from catwalk_jax import env as env_lib
-    from catwalk_jax import model as go1
-    from catwalk_jax import terrain as terrain_lib
-
+    """The env (its C MuJoCo model from model.build, its map from terrain.make_terrain) and
+    the spawn tile; raises PlayError on a bad terrain, tile or control period."""
     try:
         terrain_cfg = terrain_lib.preset(cfg.terrain, **dict(cfg.terrain_overrides))
+        env = rollout.make_eval_env(policy.meta, terrain_cfg, jax.random.key(cfg.seed),
+                                    cfg.seconds or DEFAULT_SECONDS)  # fmt: skip
     except (ValueError, TypeError) as err:
         raise PlayError(str(err).splitlines()[0]) from None
-    tmap = terrain_lib.make_terrain(terrain_cfg, jax.random.key(cfg.seed))
-    hfield = terrain_lib.hfield_spec(terrain_cfg)
-    mj_model = go1.build_mj_model(hfield)
-    go1.set_heights_mj(mj_model, hfield, np.asarray(tmap.heights))
-    if cfg.solver_iterations is not None:
-        mj_model.opt.iterations = cfg.solver_iterations
-    ids = go1.model_ids(mj_model)
-    if ids.joint_qpos != tuple(range(7, 19)) or list(mj_model.actuator_trnid[:, 0]) != list(
-            mujoco_joint_ids(mj_model)):
-        raise RuntimeError("Go1 model: joints/actuators are not in Unitree order")
+    if cfg.solver_iterations is not None:  # the C model only; MJX keeps the trained setting
+        env.mj_model.opt.iterations = cfg.solver_iterations
+    tmap = env.terrain
     column = tmap.num_cols // 2 if cfg.column is None else cfg.column
     if not (0 <= cfg.level < tmap.num_levels and 0 <= column < tmap.num_cols):
-        raise PlayError(f"tile level={cfg.level} column={column} outside the map "
+        raise PlayError(f"tile level={cfg.level} column={column} is outside the map "
                         f"({tmap.num_levels} levels, {tmap.num_cols} columns)")
-    env_cfg = env_config_of(policy)
-    timestep = float(mj_model.opt.timestep)
-    n_sub = round(env_cfg.control_dt / timestep)
-    if n_sub < 1 or abs(n_sub * timestep - env_cfg.control_dt) > 1e-9:
-        raise PlayError(f"policy control_dt {env_cfg.control_dt} is not a multiple of {timestep}")
-    foot_xy, stand, radius = env_lib._stance(mj_model, ids)  # the env's own spawn geometry
-    (rx, ry), (cx, cy), margin = hfield.extent, hfield.center, env_cfg.bounds_margin
-    return Scene(
-        terrain_cfg=terrain_cfg, terrain_map=tmap, mj_model=mj_model, ids=ids, env_cfg=env_cfg,
-        origin=np.asarray(terrain_lib.tile_origin(tmap, cfg.level, column)), level=cfg.level,
-        column=column, stand_height=stand, foot_xy=np.asarray(foot_xy), foot_radius=radius,
-        bounds=(cx - rx + margin, cx + rx - margin, cy - ry + margin, cy + ry - margin),
-        n_substeps=n_sub, mass=float(mj_model.body_mass.sum()),
-    )  # fmt: skip
-
-
-def mujoco_joint_ids(mj_model) -> list[int]:
-    from catwalk_jax import model as go1
-    import mujoco
-
-    return [mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in go1.JOINT_NAMES]
+    origin = np.asarray(terrain_lib.tile_origin(tmap, cfg.level, column), np.float64)
+    return Scene(env=env, level=cfg.level, column=column, origin=origin)
 
 
 class _Kinematics(NamedTuple):
-    """The mjx.Data fields sensing.sense reads, filled from C MuJoCo's MjData."""
+    """The mjx.Data fields that sensing.sense reads, filled from C MuJoCo's MjData."""
 
     qpos: Any
     qvel: Any
@@ -184,22 +132,18 @@ class _Kinematics(NamedTuple):
     subtree_com: Any
 
 
-def make_sensor(scene: Scene):
-    """Jitted (TerrainMap, _Kinematics, tau [12], foot force [4]) -> sensing.Signals, as the env."""
-    import jax
-    import jax.numpy as jnp
+def make_sensor(env: env_lib.Env):
+    """Jitted (TerrainMap, _Kinematics, tau [12], foot force [4]) -> Signals, as env.step.
 
-    from catwalk_jax import sensing
-    from catwalk_jax import terrain as terrain_lib
-
-    ids, cfg, radius = scene.ids, scene.env_cfg, scene.foot_radius
+    MjData's kinematic fields after mj_step, like MJX's, are those of the step's forward pass.
+    """
+    st = env.static
 
     def sense(tmap, kin: _Kinematics, tau, force):
-        sig = sensing.sense(kin, tmap, ids, (), tau, radius, cfg.foot_contact_tol,
-                            cfg.collision_tol)  # fmt: skip
-        yaw = sensing.quat_to_rpy(kin.qpos[3:7])[2]
-        ground = terrain_lib.elevation_scan(tmap, kin.qpos[:3], yaw)
-        contact = (force > sensing.CONTACT_FORCE) | (sig.foot_clearance < cfg.foot_contact_tol)
+        sig = sensing.sense(kin, tmap, st.ids, (), tau, st.foot_radius, st.cfg.foot_contact_tol,
+                            st.cfg.collision_tol)  # fmt: skip
+        ground = terrain_lib.elevation_scan(tmap, kin.qpos[:3], sig.rpy[2])
+        contact = (force > sensing.CONTACT_FORCE) | (sig.foot_clearance < st.cfg.foot_contact_tol)
         return sig.replace(foot_force=force, foot_contact=contact,
                            base_height=jnp.nan_to_num(kin.qpos[2] - jnp.mean(ground)))
 
@@ -213,241 +157,244 @@ def _quat_to_mat(q: np.ndarray) -> np.ndarray:
                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
+def observation(meta: dict, qpos, qvel, command, last_action) -> np.ndarray:
+    """The env's noise-free policy observation [48] from MuJoCo qpos [19] and qvel [18]: the
+    free joint's world-frame linear velocity turned into the body frame, its body-frame angular
+    velocity as the gyro, gravity from the quaternion (sensing.base_frame's conventions)."""
+    qpos, qvel = np.asarray(qpos, np.float64), np.asarray(qvel, np.float64)
+    lin_vel = _quat_to_mat(qpos[3:7]).T @ qvel[:3]
+    return build_observation(meta, lin_vel, qvel[3:6], qpos[3:7], command, qpos[7:19],
+                             qvel[6:18], last_action)  # fmt: skip
+
+
 # ---------------------------------------------------------------------------------------------
 # The C MuJoCo rollout.
 
 
 class Runner:
-    """One Go1 in C MuJoCo under the exported policy: `control_step(command)` = 0.02 s."""
+    """One Go1 in C MuJoCo under the exported policy; `control_step(command)` runs 0.02 s."""
 
     def __init__(self, scene: Scene, policy: Policy, yaw: float = 0.0):
-        import mujoco
-
-        self.mujoco, self.scene, self.policy, self.yaw = mujoco, scene, policy, yaw
-        self.model = scene.mj_model
-        self.data = mujoco.MjData(self.model)
-        self.sensor = make_sensor(scene)
-        self.foot_geoms = {g: i for i, g in enumerate(scene.ids.foot_geoms)}
+        self.scene, self.policy, self.yaw = scene, policy, yaw
+        self.static = scene.env.static  # ids, spawn geometry, bounds, substeps, EnvConfig
+        self.model, self.data = scene.mj_model, mujoco.MjData(scene.mj_model)
+        self.sensor = make_sensor(scene.env)
+        self.foot_of_geom = {g: i for i, g in enumerate(self.static.ids.foot_geoms)}
         self.reset()
 
     def reset(self) -> None:
-        """Spawn on the tile origin as env._spawn does (no offset, yaw `self.yaw`)."""
-        from catwalk_jax import terrain as terrain_lib
-
-        sc, d = self.scene, self.data
-        self.mujoco.mj_resetData(self.model, d)
-        c, s = math.cos(self.yaw), math.sin(self.yaw)
-        xy = sc.origin[:2]
-        feet = sc.foot_xy @ np.array([[c, s], [-s, c]]) + xy
-        pts = np.concatenate([feet, xy[None]]).astype(np.float32)
-        ground = float(np.max(np.asarray(terrain_lib.height_at(sc.terrain_map, pts))))
-        d.qpos[:3] = [xy[0], xy[1], ground + sc.stand_height + sc.env_cfg.spawn_clearance]
-        d.qpos[3:7] = [math.cos(0.5 * self.yaw), 0.0, 0.0, math.sin(0.5 * self.yaw)]
+        """Spawn on the tile origin as env._spawn does (without its random offset and yaw)."""
+        st, d, yaw, xy = self.static, self.data, self.yaw, self.scene.origin[:2]
+        mujoco.mj_resetData(self.model, d)
+        rot = np.array([[math.cos(yaw), math.sin(yaw)], [-math.sin(yaw), math.cos(yaw)]])
+        feet = np.asarray(st.foot_xy_body) @ rot + xy
+        ground = np.max(np.asarray(terrain_lib.height_at(self.scene.env.terrain,
+                                                         np.vstack([feet, xy]))))  # fmt: skip
+        d.qpos[:3] = [xy[0], xy[1], ground + st.stand_height + st.cfg.spawn_clearance]
+        d.qpos[3:7] = [math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)]
         d.qpos[7:19] = self.policy.meta["default_pose"]
-        self.mujoco.mj_forward(self.model, d)
+        mujoco.mj_forward(self.model, d)
         self.last_action = np.zeros(12)
-
-    def observation(self, command) -> np.ndarray:
-        """The env's policy observation [48] (noise-free) from qpos/qvel."""
-        q, qd = self.data.qpos, self.data.qvel
-        lin_vel = _quat_to_mat(q[3:7]).T @ qd[:3]
-        return build_observation(self.policy.meta, lin_vel, qd[3:6], q[3:7], command, q[7:19],
-                                 qd[6:18], self.last_action)  # fmt: skip
 
     def _foot_forces(self) -> np.ndarray:
         force, f6 = np.zeros(4), np.zeros(6)
         for i in range(self.data.ncon):
             con = self.data.contact[i]
-            leg = self.foot_geoms.get(int(con.geom2), self.foot_geoms.get(int(con.geom1)))
+            leg = self.foot_of_geom.get(int(con.geom2), self.foot_of_geom.get(int(con.geom1)))
             if leg is not None:
-                self.mujoco.mj_contactForce(self.model, self.data, i, f6)
+                mujoco.mj_contactForce(self.model, self.data, i, f6)
                 force[leg] += f6[0]
         return force
 
     def control_step(self, command) -> tuple[dict, bool, bool]:
-        """One policy call and n_substeps PD-controlled mj_step calls.
+        """One policy call, then n_substeps mj_step calls with the PD law recomputed at each.
 
-        Returns (signals as numpy dict, fell, out_of_bounds) of the step (before any respawn).
+        Returns (signals dict of the step, fell, out of bounds); the caller respawns.
         """
-        pol, d, sc = self.policy, self.data, self.scene
-        action = pol.clip_action(pol.act(self.observation(command)))
+        pol, d = self.policy, self.data
+        obs = observation(pol.meta, d.qpos, d.qvel, command, self.last_action)
+        action = pol.clip_action(pol.act(obs))
         target = pol.joint_targets(action)
-        tau = np.zeros(12)
-        for _ in range(sc.n_substeps):
+        for _ in range(self.static.n_substeps):
             tau = pol.pd_torques(target, d.qpos[7:19], d.qvel[6:18])
             d.ctrl[:] = tau
-            self.mujoco.mj_step(self.model, d)
+            mujoco.mj_step(self.model, d)
         self.last_action = action
         kin = _Kinematics(d.qpos, d.qvel, d.site_xpos, d.xpos, d.xmat.reshape(-1, 3, 3), d.cvel,
                           d.subtree_com)  # fmt: skip
-        sig = self.sensor(sc.terrain_map, kin, tau, self._foot_forces())
+        sig = self.sensor(self.scene.env.terrain, kin, tau, self._foot_forces())
         sig = {k: np.asarray(v) for k, v in dataclasses.asdict(sig).items()}
         return sig, self._fell(sig), self._out_of_bounds()
 
     def _fell(self, sig: dict) -> bool:
         """env._endings' termination: trunk (thigh) ground contact, tilt, exploding physics."""
-        cfg, q, qd = self.scene.env_cfg, self.data.qpos, self.data.qvel
+        cfg, q, qd = self.static.cfg, self.data.qpos, self.data.qvel
         ok = np.all(np.isfinite(q)) and np.all(np.isfinite(qd)) and np.abs(qd).max() < cfg.max_qvel
         contact = sig["body_contact"][0] or (
             cfg.terminate_on_thigh_contact and sig["body_contact"][1:5].any())
-        tilt = -_quat_to_mat(q[3:7] / np.linalg.norm(q[3:7]))[2, 2] > cfg.tilt_gravity_z
+        tilt = -_quat_to_mat(q[3:7])[2, 2] > cfg.tilt_gravity_z  # body-frame gravity z
         return bool(not ok or contact or tilt)
 
     def _out_of_bounds(self) -> bool:
-        x, y = self.data.qpos[:2]
-        x_lo, x_hi, y_lo, y_hi = self.scene.bounds
+        (x, y), (x_lo, x_hi, y_lo, y_hi) = self.data.qpos[:2], self.static.bounds
         return bool(x < x_lo or x > x_hi or y < y_lo or y > y_hi)
 
 
-def rollout_mujoco(scene: Scene, policy: Policy, cfg: PlayConfig) -> dict:
-    """Headless C MuJoCo run of `cfg.seconds`; returns steps (signals, flags), qpos, timing."""
-    runner = Runner(scene, policy, cfg.yaw)
-    n_steps = round(cfg.seconds / scene.env_cfg.control_dt)
-    command = np.asarray(cfg.command, np.float64)
-    steps, qpos = [], [runner.data.qpos.copy()]
-    runner.control_step(command)  # compile the sensor before timing
+def run_loop(runner: Runner, command: np.ndarray, n_steps: float, viewer=None) -> dict:
+    """Control steps until n_steps (or the viewer window closes; then in real time).
+
+    Returns {"steps": [(signals, command, fell, out)], "qpos" [T+1, 19], "wall_s" (the loop
+    alone), "control_steps", "physics_steps"}; `command` may change in place (keyboard).
+    """
+    runner.control_step(command)  # compiles the sensor outside the timing
     runner.reset()
-    t0 = time.perf_counter()
-    for _ in range(n_steps):
-        sig, fell, out = runner.control_step(command)
+    steps, qpos, t0 = [], [runner.data.qpos.copy()], time.perf_counter()
+    while len(steps) < n_steps and (viewer is None or viewer.is_running()):
+        tick = time.perf_counter()
+        with viewer.lock() if viewer is not None else contextlib.nullcontext():
+            sig, fell, out = runner.control_step(command)
+            qpos.append(runner.data.qpos.copy())
+            if fell or out:
+                runner.reset()
         steps.append((sig, command.copy(), fell, out))
-        qpos.append(runner.data.qpos.copy())
-        if fell or out:
-            runner.reset()
-    wall = time.perf_counter() - t0
-    return {"steps": steps, "qpos": np.asarray(qpos), "wall_s": wall, "control_steps": n_steps,
-            "physics_steps": n_steps * scene.n_substeps}
+        if viewer is not None:
+            viewer.sync()
+            time.sleep(max(0.0, runner.static.cfg.control_dt - (time.perf_counter() - tick)))
+    n = len(steps)
+    return {"steps": steps, "qpos": np.asarray(qpos), "wall_s": time.perf_counter() - t0,
+            "control_steps": n, "physics_steps": n * runner.static.n_substeps}
 
 
 # ---------------------------------------------------------------------------------------------
 # Per-step signals -> GaitRecord -> metrics.
 
 
-def gait_record(steps: list, dt: float, mass: float):
-    """GaitRecord [T, N] from per-step (signals dict, command, fell, out): one column per episode.
+def gait_record(steps: list, dt: float, mass: float) -> gait.GaitRecord:
+    """GaitRecord [T, N] from per-step (signals, command, fell, out), one column per episode.
 
-    An episode ends at a fall or an exit from the field; the fall step is flagged `fell` and
-    not `alive` (its posture is no longer walking data); padding is not alive.
+    An episode ends at a fall or at leaving the field; as in rollout.to_gait_record the ending
+    step is not alive (a fall is flagged `fell` there), nor is the padding, and the yaw rate is
+    the body-frame one.
     """
-    from catwalk_jax.gait import GaitRecord
+    ends = [i + 1 for i, step in enumerate(steps) if step[2] or step[3]]
+    spans = [(a, b) for a, b in zip([0] + ends, ends + [len(steps)]) if b > a]
+    t_max = max(b - a for a, b in spans)
+    sig = {k: np.stack([step[0][k] for step in steps]) for k in steps[0][0]}
+    fell = np.array([step[2] for step in steps], bool)
+    alive = ~(fell | np.array([step[3] for step in steps], bool))
 
-    episodes, current = [], []
-    for step in steps:
-        current.append(step)
-        if step[2] or step[3]:
-            episodes.append(current)
-            current = []
-    if current or not episodes:
-        episodes.append(current)
-    t_max, n = max(max(len(e) for e in episodes), 1), len(episodes)
-
-    def field(fn, shape, dtype=np.float64):
-        out = np.zeros((t_max, n, *shape), dtype)
-        for j, ep in enumerate(episodes):
-            for t, step in enumerate(ep):
-                out[t, j] = fn(step)
+    def pad(x) -> np.ndarray:  # [T_all, ...] -> [t_max, N, ...], episodes left-aligned
+        x = np.asarray(x)
+        out = np.zeros((t_max, len(spans), *x.shape[1:]), x.dtype)
+        for j, (a, b) in enumerate(spans):
+            out[: b - a, j] = x[a:b]
         return out
 
-    sig = lambda name: (lambda s: s[0][name])  # noqa: E731
-
-    def yaw_rate(s):  # world z of the body angular velocity, from roll and pitch
-        r, p = s[0]["rpy"][:2]
-        return np.array([-math.sin(p), math.sin(r) * math.cos(p),
-                         math.cos(r) * math.cos(p)]) @ s[0]["base_ang_vel"]
-
-    return GaitRecord(
-        contact=field(sig("foot_contact"), (4,), bool),
-        contact_force=field(sig("foot_force"), (4,)),
-        foot_pos=field(sig("foot_pos"), (4, 3)), foot_vel=field(sig("foot_vel"), (4, 3)),
-        foot_clearance=field(sig("foot_clearance"), (4,)), base_pos=field(sig("base_pos"), (3,)),
-        base_rpy=field(sig("rpy"), (3,)), base_height=field(sig("base_height"), ()),
-        base_lin_vel=field(sig("base_lin_vel_yaw"), (3,)), yaw_rate=field(yaw_rate, ()),
-        command=field(lambda s: s[1], (3,)), joint_torque=field(sig("joint_torque"), (12,)),
-        joint_vel=field(sig("joint_vel"), (12,)),
-        alive=field(lambda s: not s[2], (), bool), fell=field(lambda s: s[2], (), bool),
+    return gait.GaitRecord(
+        contact=pad(sig["foot_contact"]), contact_force=pad(sig["foot_force"]),
+        foot_pos=pad(sig["foot_pos"]), foot_vel=pad(sig["foot_vel"]),
+        foot_clearance=pad(sig["foot_clearance"]), base_pos=pad(sig["base_pos"]),
+        base_rpy=pad(sig["rpy"]), base_height=pad(sig["base_height"]),
+        base_lin_vel=pad(sig["base_lin_vel_yaw"]), yaw_rate=pad(sig["base_ang_vel"][:, 2]),
+        command=pad(np.stack([step[1] for step in steps])), joint_torque=pad(sig["joint_torque"]),
+        joint_vel=pad(sig["joint_vel"]), alive=pad(alive), fell=pad(fell),
         mass=np.asarray(mass), dt=dt,
     )  # fmt: skip
 
 
 def summarize(steps: list, dt: float, mass: float) -> dict:
-    """gait.compute_metrics scalars (JSON-safe) plus the gait class shares as a dict."""
-    from catwalk_jax import gait
-
+    """falls, tracking errors, gait class shares and all gait.compute_metrics scalars."""
+    if not steps:
+        return {"falls": None, "track_err_xy": None, "track_err_yaw": None, "gait_shares": {},
+                "scalars": {}}
     scalars = gait.json_safe(gait.compute_metrics(gait_record(steps, dt, mass)).scalars)
-    shares = {g: scalars[f"gait_share_{g}"] for g in gait.GAITS}
     return {"falls": scalars["falls"], "track_err_xy": scalars["track_err_xy"],
-            "track_err_yaw": scalars["track_err_yaw"], "gait_shares": shares, "scalars": scalars}
+            "track_err_yaw": scalars["track_err_yaw"],
+            "gait_shares": {g: scalars[f"gait_share_{g}"] for g in gait.GAITS},
+            "scalars": scalars}  # fmt: skip
 
 
 # ---------------------------------------------------------------------------------------------
-# The same policy in MJX (env.py with evaluation params).
+# The same policy in MJX (env.py with evaluation params), for the side-by-side comparison.
 
 
-def rollout_mjx(scene: Scene, policy: Policy, cfg: PlayConfig) -> dict:
-    """The env's own step (evaluation params, fixed command, same tile and spawn) under the
-    policy's weights in JAX; returns steps in rollout_mujoco's format."""
-    import jax
-    import jax.numpy as jnp
+def rollout_mjx(scene: Scene, cfg: PlayConfig) -> list:
+    """The same policy file, tile, spawn (no xy offset, facing +x) and command in MJX through
+    rollout.py (env.step under the exported MLP in jnp, evaluation settings); the env
+    auto-resets after a fall as play respawns. Steps in run_loop's format."""
+    seconds = cfg.seconds or DEFAULT_SECONDS
+    n_steps = round(seconds / scene.env.cfg.control_dt)
+    zero = jnp.zeros(())
+    env = dataclasses.replace(scene.env, params=scene.env.params.replace(
+        spawn_xy=zero, init_base_vel=zero))  # fmt: skip
+    trace = rollout.run_episodes(env, rollout.load_policy(cfg.policy), n_steps,
+                                 jax.random.key(cfg.seed), np.array([scene.column]),
+                                 np.array([scene.level]), np.array([cfg.command]))  # fmt: skip
+    sig = {k: np.asarray(v)[:, 0] for k, v in dataclasses.asdict(trace.signals).items()}
+    return [({k: v[t] for k, v in sig.items()}, np.asarray(trace.command[t, 0]),
+             bool(trace.terminated[t, 0]), bool(trace.truncated[t, 0])) for t in range(n_steps)]
 
-    from catwalk_jax import env as env_lib
-    from catwalk_jax import networks
 
-    n_steps = round(cfg.seconds / scene.env_cfg.control_dt)
-    env_cfg = dataclasses.replace(scene.env_cfg.evaluation(), curriculum=False,
-                                  episode_length_s=cfg.seconds + 1.0)  # no time limit inside
-    env = env_lib.make_env(env_cfg, scene.terrain_cfg, jax.random.key(cfg.seed),
-                           terrain_map=scene.terrain_map)
-    cmd = jnp.asarray(cfg.command, jnp.float32)
-    params = env_lib.evaluation_params(env.params).replace(
-        spawn_xy=jnp.float32(0.0), spawn_yaw=jnp.float32(0.0), init_base_vel=jnp.float32(0.0),
-        command_ranges=jnp.stack([cmd, cmd], -1), standing_share=jnp.float32(0.0),
-        min_lin_vel=jnp.float32(0.0),
-    )  # fmt: skip
-    w = [jnp.asarray(x, jnp.float32) for x in policy.weights]
-    b = [jnp.asarray(x, jnp.float32) for x in policy.biases]
-    mean, scale = jnp.asarray(policy.obs_mean, jnp.float32), jnp.asarray(
-        policy.obs_std + policy.obs_eps, jnp.float32)
-    act_fn = networks.ACTIVATIONS[policy.meta["activation"]]
-
-    def act(obs):
-        x = (obs - mean) / scale
-        for i in range(len(w)):
-            x = x @ w[i] + b[i]
-            x = act_fn(x) if i < len(w) - 1 else x
-        return x
-
-    def body(state, _):
-        nxt = env_lib.step(params, state, act(state.obs.policy))
-        # signals and flags describe the step just taken, before the env's auto-reset
-        return nxt, (nxt.signals, state.command, nxt.terminated, nxt.truncated)
-
-    @jax.jit
-    def run(key):
-        state = env_lib.reset(params, key, jnp.int32(scene.column), jnp.int32(scene.level))
-        return jax.lax.scan(body, state, None, length=n_steps)[1]
-
-    t0 = time.perf_counter()
-    sig, command, fell, out = jax.device_get(run(jax.random.key(cfg.seed)))
-    wall = time.perf_counter() - t0
-    sig = dataclasses.asdict(sig)
-    steps = [({k: np.asarray(v[t]) for k, v in sig.items()}, np.asarray(command[t]),
-              bool(fell[t]), bool(out[t])) for t in range(n_steps)]
-    return {"steps": steps, "wall_s_with_compile": wall, "control_steps": n_steps}
+def trajectory_gap(c_steps: list, mjx_steps: list, dt: float) -> dict:
+    """Base position distance (m) of the two rollouts over their common first episode."""
+    gaps = []
+    for (sig_c, _, *end_c), (sig_m, _, *end_m) in zip(c_steps, mjx_steps):
+        gaps.append(float(np.linalg.norm(sig_c["base_pos"] - sig_m["base_pos"])))
+        if any(end_c) or any(end_m):
+            break
+    return {"common_steps": len(gaps), "gap_1s_m": gaps[min(round(1.0 / dt), len(gaps)) - 1],
+            "gap_end_m": gaps[-1], "gap_max_m": max(gaps)}
 
 
 def compare_table(c_metrics: dict, mjx_metrics: dict) -> str:
     """Side-by-side text table of the headline metrics and the gait class shares."""
-    rows = [f"{'metric':<24}{'C MuJoCo':>12}{'MJX':>12}"]
     fmt = lambda v: f"{v:12.4g}" if isinstance(v, (int, float)) else f"{'n/a':>12}"  # noqa: E731
+    rows = [f"{'metric':<24}{'C MuJoCo':>12}{'MJX':>12}"]
     for k in COMPARE_KEYS:
-        rows.append(f"{k:<24}{fmt(c_metrics['scalars'].get(k))}{fmt(mjx_metrics['scalars'].get(k))}")
+        c_value, mjx_value = c_metrics["scalars"].get(k), mjx_metrics["scalars"].get(k)
+        rows.append(f"{k:<24}{fmt(c_value)}{fmt(mjx_value)}")
     for g, share in c_metrics["gait_shares"].items():
         rows.append(f"{'gait_share_' + g:<24}{fmt(share)}{fmt(mjx_metrics['gait_shares'][g])}")
     return "\n".join(rows)
 
 
+def compare(scene: Scene, cfg: PlayConfig, c_steps: list, out: str) -> dict:
+    """Runs the MJX rollout, prints the side-by-side table, writes out/compare.json."""
+    dt, mass = scene.env.cfg.control_dt, rollout.robot_mass(scene.env)
+    mjx_steps = rollout_mjx(scene, cfg)
+    result = {"mujoco_c": summarize(c_steps, dt, mass), "mjx": summarize(mjx_steps, dt, mass),
+              "trajectory_gap": trajectory_gap(c_steps, mjx_steps, dt)}  # fmt: skip
+    print(compare_table(result["mujoco_c"], result["mjx"]), flush=True)
+    print("base position gap C vs MJX: "
+          + ", ".join(f"{k} {v:.4g}" for k, v in result["trajectory_gap"].items()), flush=True)
+    with open(os.path.join(out, "compare.json"), "w") as f:
+        json.dump(result, f, indent=1)
+    return result
+
+
 # ---------------------------------------------------------------------------------------------
-# Viewer.
+# Video and viewer.
+
+
+def video_model(scene: Scene, qpos: np.ndarray, margin: float = 3.0) -> mujoco.MjModel:
+    """The scene's model with its heightfield cropped to the rollout's xy extent + margin (m).
+
+    Offscreen software GL draws every heightfield triangle: the full flat map (961 x 961) costs
+    about 1.4 s a frame on a CPU, a crop around the robot about 0.09 s; the surface is the same.
+    """
+    spec, heights = scene.env.hfield, np.asarray(scene.env.terrain.heights)
+    xy = qpos[np.all(np.isfinite(qpos[:, :2]), axis=1), :2]
+    xy = xy if len(xy) else scene.origin[None, :2]
+    org, size = np.array([spec.origin_x, spec.origin_y]), np.array([spec.ncol, spec.nrow])
+    lo = np.clip(np.floor((xy.min(0) - margin - org) / spec.cell_size).astype(int), 0, size - 2)
+    hi = np.clip(np.ceil((xy.max(0) + margin - org) / spec.cell_size).astype(int) + 1, lo + 2, size)
+    sub = heights[lo[1] : hi[1], lo[0] : hi[0]]
+    crop = dataclasses.replace(spec, nrow=sub.shape[0], ncol=sub.shape[1],
+                               origin_x=spec.origin_x + lo[0] * spec.cell_size,
+                               origin_y=spec.origin_y + lo[1] * spec.cell_size)  # fmt: skip
+    model = go1.build_mj_model(crop)
+    go1.set_heights_mj(model, crop, sub)
+    return model
 
 
 def has_display() -> bool:
@@ -456,109 +403,92 @@ def has_display() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
-def run_viewer(scene: Scene, policy: Policy, cfg: PlayConfig, seconds: float | None) -> dict:
-    """mujoco.viewer.launch_passive in real time, keyboard velocity commands; until the window
-    closes (or `seconds`). Returns rollout_mujoco's format."""
+def apply_key(command: np.ndarray, keycode: int) -> bool:
+    """Changes the command [3] in place for a GLFW key code; False for other keys."""
+    if keycode == GLFW_HOME:
+        command[:] = 0.0
+    elif keycode in GLFW_KEYS:
+        i, delta = GLFW_KEYS[keycode]
+        command[i] = np.clip(round(command[i] + delta, 3), *COMMAND_LIMITS[i])
+    return keycode == GLFW_HOME or keycode in GLFW_KEYS
+
+
+def run_viewer(runner: Runner, command: np.ndarray, n_steps: float = math.inf) -> dict:
+    """mujoco.viewer.launch_passive in real time with keyboard velocity commands, until the
+    window closes (or n_steps); returns run_loop's dict."""
     import mujoco.viewer
 
-    runner = Runner(scene, policy, cfg.yaw)
-    command = np.asarray(cfg.command, np.float64)
-    lo_hi = np.array([[-1.5, 1.5], [-1.0, 1.0], [-2.0, 2.0]])
+    def key_callback(keycode: int) -> None:  # runs on the viewer's thread
+        if apply_key(command, keycode):
+            print(f"command vx {command[0]:+.2f} vy {command[1]:+.2f} yaw {command[2]:+.2f}",
+                  flush=True)
 
-    def key_callback(keycode: int) -> None:
-        if keycode == GLFW_HOME:
-            command[:] = 0.0
-        elif keycode in GLFW_KEYS:
-            i, delta = GLFW_KEYS[keycode]
-            command[i] = np.clip(round(command[i] + delta, 3), *lo_hi[i])
-        else:
-            return
-        print(f"command vx {command[0]:+.2f} vy {command[1]:+.2f} yaw {command[2]:+.2f}",
-              flush=True)
-
-    dt, steps = scene.env_cfg.control_dt, []
-    limit = math.inf if seconds is None else round(seconds / dt)
-    t0 = time.perf_counter()
-    with mujoco.viewer.launch_passive(scene.mj_model, runner.data,
-                                      key_callback=key_callback) as viewer:
-        while viewer.is_running() and len(steps) < limit:
-            tick = time.perf_counter()
-            with viewer.lock():
-                sig, fell, out = runner.control_step(command)
-                if fell or out:
-                    runner.reset()
-            steps.append((sig, command.copy(), fell, out))
-            viewer.sync()
-            time.sleep(max(0.0, dt - (time.perf_counter() - tick)))
-    return {"steps": steps, "qpos": None, "wall_s": time.perf_counter() - t0,
-            "control_steps": len(steps), "physics_steps": len(steps) * scene.n_substeps}
+    with mujoco.viewer.launch_passive(runner.model, runner.data,
+                                      key_callback=key_callback) as viewer:  # fmt: skip
+        return run_loop(runner, command, n_steps, viewer)
 
 
 # ---------------------------------------------------------------------------------------------
 # Command line.
 
+_PARSERS = {"seconds": float, "yaw": float, "level": int, "column": int, "seed": int,
+            "video_every": int, "solver_iterations": int}  # fmt: skip
 
-def _value(text: str) -> Any:
-    if text.lower() in ("true", "false"):
-        return text.lower() == "true"
+
+def _bool(text: str) -> bool:
+    return {"true": True, "1": True, "false": False, "0": False}[text.lower()]
+
+
+def _command(text: str) -> tuple:
+    parts = tuple(float(v) for v in text.split(","))
+    if len(parts) != 3 or not all(map(math.isfinite, parts)):
+        raise ValueError(text)
+    return parts
+
+
+def _literal(text: str) -> Any:
     try:
         value = ast.literal_eval(text)
     except (ValueError, SyntaxError):
-        return text
+        return {"true": True, "false": False}.get(text.lower(), text)
     return tuple(value) if isinstance(value, list) else value
 
 
 def parse_args(argv: list[str]) -> PlayConfig:
     """key=value arguments -> PlayConfig; raises PlayError (one line) on bad input."""
-    fields = {f.name: f for f in dataclasses.fields(PlayConfig)}
+    names = [f.name for f in dataclasses.fields(PlayConfig) if f.name != "terrain_overrides"]
+    parsers = {**_PARSERS, "video": _bool, "viewer": _bool, "compare_mjx": _bool,
+               "command": _command}  # fmt: skip
     values: dict[str, Any] = {}
-    terrain: dict[str, Any] = {}
+    terrain: list = []
     for arg in argv:
         key, sep, text = arg.partition("=")
         if not sep:
             raise PlayError(f"argument {arg!r} is not of the form key=value")
         if key.startswith("terrain."):
-            terrain[key[len("terrain."):]] = _value(text)
-            continue
-        if key not in fields or key == "terrain_overrides":
-            allowed = [k for k in fields if k != "terrain_overrides"] + ["terrain.FIELD"]
-            raise PlayError(f"unknown option {key!r}; allowed: {', '.join(allowed)}")
-        values[key] = text
+            terrain.append((key[len("terrain.") :], _literal(text)))
+        elif key not in names:
+            raise PlayError(f"unknown option {key!r}; allowed: {', '.join(names)}, terrain.FIELD")
+        else:
+            try:
+                values[key] = parsers.get(key, str)(text)
+            except (ValueError, KeyError):
+                hint = " (want vx,vy,yaw_rate)" if key == "command" else ""
+                raise PlayError(f"bad value {key}={text!r}{hint}") from None
     if "policy" not in values:
         raise PlayError("policy=FILE is required (an exported policy.npz)")
-    out: dict[str, Any] = {"policy": values.pop("policy"), "terrain_overrides": tuple(terrain.items())}
-    try:
-        for key, text in values.items():
-            if key == "command":
-                parts = [float(v) for v in text.split(",")]
-                if len(parts) != 3 or not all(map(math.isfinite, parts)):
-                    raise ValueError
-                out[key] = tuple(parts)
-            elif key in ("video", "viewer", "compare_mjx"):
-                if text.lower() not in ("true", "false", "1", "0"):
-                    raise ValueError
-                out[key] = text.lower() in ("true", "1")
-            elif key in ("level", "column", "seed", "video_every", "solver_iterations"):
-                out[key] = int(text)
-            elif key in ("seconds", "yaw"):
-                out[key] = float(text)
-            else:
-                out[key] = text
-    except ValueError:
-        hint = " (vx,vy,yaw_rate)" if key == "command" else ""
-        raise PlayError(f"bad value {key}={text!r}{hint}") from None
-    cfg = PlayConfig(**out)
-    if not (cfg.seconds > 0 and math.isfinite(cfg.seconds)):
+    cfg = PlayConfig(**values, terrain_overrides=tuple(terrain))
+    if cfg.seconds is not None and not (math.isfinite(cfg.seconds) and cfg.seconds > 0):
         raise PlayError(f"seconds={cfg.seconds} must be > 0")
-    if cfg.video_every < 1 or (cfg.solver_iterations is not None and cfg.solver_iterations < 1):
+    if cfg.compare_mjx and (cfg.yaw or cfg.viewer):
+        raise PlayError("compare_mjx=true runs headless and spawns facing +x (yaw=0)")
+    if cfg.video_every < 1 or (cfg.solver_iterations or 1) < 1:
         raise PlayError("video_every and solver_iterations must be >= 1")
     return cfg
 
 
 def load_policy(path: str) -> Policy:
-    """Policy.load plus the checks that it fits this Go1 (raises PolicyFileError)."""
-    from catwalk_jax import model as go1
-
+    """Policy.load plus the checks that it fits this Go1; raises PolicyFileError."""
     if not os.path.isfile(path):
         raise PolicyFileError(f"{path}: no such policy file")
     policy = Policy.load(path)
@@ -570,61 +500,63 @@ def load_policy(path: str) -> Policy:
 
 
 def play(cfg: PlayConfig) -> dict:
-    """Runs what `cfg` asks for, writes the outputs, returns the metrics dict."""
-    import mujoco
-
+    """Runs what `cfg` asks for, writes the outputs; returns the metrics.json content."""
     policy = load_policy(cfg.policy)
-    out = cfg.out or os.path.join(os.path.dirname(os.path.abspath(cfg.policy)), f"play_{cfg.terrain}")
     if cfg.viewer and not has_display():
         raise PlayError("viewer=true needs a display (DISPLAY/WAYLAND_DISPLAY is unset); "
                         "run headless without viewer=true")
+    out = cfg.out or os.path.join(os.path.dirname(os.path.abspath(cfg.policy)),
+                                  f"play_{cfg.terrain}")
+    scene = build_scene(cfg, policy)
     try:
         os.makedirs(out, exist_ok=True)
     except OSError as err:
         raise PlayError(f"cannot create out={out!r}: {err.strerror or err}") from None
-    scene = build_scene(cfg, policy)
-    dt = scene.env_cfg.control_dt
+    runner, command = Runner(scene, policy, cfg.yaw), np.asarray(cfg.command, np.float64)
+    dt, mass = scene.env.cfg.control_dt, rollout.robot_mass(scene.env)
     if cfg.viewer:
-        result = run_viewer(scene, policy, cfg, None)
+        result = run_viewer(runner, command, math.inf if cfg.seconds is None else cfg.seconds / dt)
     else:
-        result = rollout_mujoco(scene, policy, cfg)
-    metrics = summarize(result["steps"], dt, scene.mass)
-    sim_s = result["control_steps"] * dt
+        result = run_loop(runner, command, round((cfg.seconds or DEFAULT_SECONDS) / dt))
+    n = result["control_steps"]
     metrics = {
         "policy": os.path.abspath(cfg.policy), "simulator": f"mujoco {mujoco.__version__} (C)",
         "terrain": cfg.terrain, "terrain_overrides": dict(cfg.terrain_overrides),
-        "tile": {"level": scene.level, "column": scene.column,
-                 "origin": [float(x) for x in scene.origin]},
-        "command": [float(c) for c in cfg.command], "control_dt": dt,
+        "tile": {"level": scene.level, "column": scene.column, "origin": scene.origin.tolist()},
+        "command": list(cfg.command), "control_dt": dt,
         "physics_dt": float(scene.mj_model.opt.timestep),
-        "solver_iterations": int(scene.mj_model.opt.iterations),
-        "control_steps": result["control_steps"], "physics_steps": result["physics_steps"],
-        "sim_seconds": sim_s, "wall_s": round(result["wall_s"], 3),
-        "realtime_factor": round(sim_s / result["wall_s"], 2) if result["wall_s"] > 0 else None,
-        **metrics,
+        "solver_iterations": int(scene.mj_model.opt.iterations), "control_steps": n,
+        "physics_steps": result["physics_steps"], "sim_seconds": round(n * dt, 6),
+        "wall_s": round(result["wall_s"], 3),
+        "realtime_factor": round(n * dt / result["wall_s"], 2) if result["wall_s"] > 0 else None,
+        **summarize(result["steps"], dt, mass),
     }  # fmt: skip
-    if cfg.video and result["qpos"] is not None:
+    if cfg.video and not cfg.viewer:
         from catwalk_jax import video
 
-        every = cfg.video_every
-        labels = [f"{t * dt:5.2f} s  cmd {cfg.command[0]:+.2f} {cfg.command[1]:+.2f} "
-                  f"{cfg.command[2]:+.2f}" for t in range(len(result["qpos"]))]
-        path = video.render_video(os.path.join(out, "video.mp4"), scene.mj_model, result["qpos"],
-                                  fps=1.0 / (dt * every), every=every, labels=labels)
-        metrics["video"] = str(path)
+        c, every = cfg.command, cfg.video_every
+        labels = [f"{t * dt:5.2f} s  cmd {c[0]:+.2f} {c[1]:+.2f} {c[2]:+.2f}"
+                  for t in range(len(result["qpos"]))]  # fmt: skip
+        try:
+            metrics["video"] = str(video.render_video(
+                os.path.join(out, "video.mp4"), video_model(scene, result["qpos"]),
+                result["qpos"], fps=1.0 / (dt * every), every=every, labels=labels))  # fmt: skip
+        except video.RenderingUnavailable as err:
+            metrics["video"] = None
+            print(f"warning: no video ({str(err).splitlines()[0]})", file=sys.stderr)
     if cfg.compare_mjx:
-        mjx_result = rollout_mjx(scene, policy, cfg)
-        mjx_metrics = summarize(mjx_result["steps"], dt, scene.mass)
-        print(compare_table(metrics, mjx_metrics), flush=True)
-        with open(os.path.join(out, "compare.json"), "w") as f:
-            json.dump({"mujoco_c": metrics, "mjx": mjx_metrics}, f, indent=1)
+        compare(scene, cfg, result["steps"], out)
     with open(os.path.join(out, "metrics.json"), "w") as f:
         json.dump(metrics, f, indent=1)
     shares = ", ".join(f"{g} {v:.2f}" for g, v in metrics["gait_shares"].items() if v)
-    print(f"{result['control_steps']} control steps ({sim_s:.2f} s sim) in {result['wall_s']:.2f} s"
-          f"; falls {metrics['falls']:.0f}; track_err_xy {metrics['track_err_xy']}; gaits: "
+    print(f"{n} control steps ({n * dt:.2f} s) in {result['wall_s']:.2f} s; falls "
+          f"{metrics['falls']}; track_err_xy {_round(metrics['track_err_xy'])} m/s; gaits: "
           f"{shares or 'none classified'}; wrote {out}", flush=True)
     return metrics
+
+
+def _round(x):
+    return None if x is None else float(f"{x:.3g}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -20,6 +20,10 @@ Conventions:
   * The observation normalizer is updated after SGD, so the log-probs and values stored in the
     rollout stay exact for the ratio and for the KL the adaptive rule watches (brax does the
     same in its adaptive-KL mode). Its statistics still cover every observation seen.
+  * Data parallel (`axis_name`, see parallel.py): inside `jax.shard_map` over a 1-D device
+    mesh each device holds B / D envs; gradients, advantage and normalizer statistics, the KL
+    and the metrics are averaged (or summed) over the axis, so every device keeps the same
+    replicated parameters. Without `axis_name` none of this code runs.
 """
 
 from __future__ import annotations
@@ -72,6 +76,10 @@ class PPOConfig:
     advantage_per_minibatch: bool = False
     """Normalize advantages per minibatch instead of over the whole rollout (rsl_rl default)."""
     clip_value_loss: bool = True
+    shuffle_minibatches: bool = True
+    """Permute the samples each epoch. False keeps time-major order, so with unroll_length
+    divisible by num_minibatches minibatch m is time steps [m T/M, (m+1) T/M) of every env:
+    the same minibatches on any device count (used by the data-parallel equality test)."""
 
     @property
     def batch_size(self) -> int:
@@ -242,8 +250,17 @@ def compute_gae(
     return advantages, advantages + values
 
 
-def _standardize(x: jax.Array) -> jax.Array:
-    return (x - jnp.mean(x)) / (jnp.std(x) + 1e-8)
+def _standardize(x: jax.Array, axis_name: str | None = None) -> jax.Array:
+    if axis_name is None:
+        return (x - jnp.mean(x)) / (jnp.std(x) + 1e-8)
+    # Moments of the global batch: every device holds the same number of samples.
+    mean = jax.lax.pmean(jnp.mean(x), axis_name)
+    var = jax.lax.pmean(jnp.mean(jnp.square(x - mean)), axis_name)
+    return (x - mean) / (jnp.sqrt(var) + 1e-8)
+
+
+def _pmean(tree: Any, axis_name: str | None) -> Any:
+    return tree if axis_name is None else jax.lax.pmean(tree, axis_name)
 
 
 def adaptive_lr(lr: jax.Array, kl: jax.Array, hyper: PPOHyper) -> jax.Array:
@@ -262,14 +279,19 @@ def ppo_loss(
     hyper: PPOHyper,
     networks: nets.ActorCritic,
     config: PPOConfig,
+    axis_name: str | None = None,
 ) -> tuple[jax.Array, Metrics]:
-    """PPO loss on a flat minibatch: every field of `batch` has a leading [N] axis."""
+    """PPO loss on a flat minibatch: every field of `batch` has a leading [N] axis.
+
+    With `axis_name` the minibatch is this device's part of a global one; only the
+    per-minibatch advantage standardization looks across devices (the caller averages the
+    gradients and metrics)."""
     obs = _normalize_obs(config, normalizer, batch.obs)
     _, (mean, std) = networks.actor.apply(params.actor, batch.carry, obs)
     value = networks.critic.apply(params.critic, obs)
 
     if config.normalize_advantage and config.advantage_per_minibatch:
-        advantages = _standardize(advantages)
+        advantages = _standardize(advantages, axis_name)
     log_prob = nets.gaussian_log_prob(mean, std, batch.action)
     ratio = jnp.exp(log_prob - batch.log_prob)
     clipped_ratio = jnp.clip(ratio, 1.0 - hyper.clip_eps, 1.0 + hyper.clip_eps)
@@ -324,14 +346,18 @@ def make_train_step(
     config: PPOConfig,
     action_size: int,
     networks: nets.ActorCritic | None = None,
+    axis_name: str | None = None,
 ) -> tuple[Callable[..., TrainState], Callable[[TrainState], tuple[TrainState, Metrics]]]:
     """Builds `init(key, hyper=None) -> TrainState` and `train_step(state) -> (state, metrics)`.
 
     Args:
       reset_fn, step_fn: single-env functions of the types.py contract (step auto-resets).
-      config: static settings; validated here.
+      config: static settings; validated here. `num_envs` is the global B.
       action_size: A, the length of the action vector `step_fn` expects.
       networks: an actor-critic to use instead of `make_networks(config, ...)` (e.g. recurrent).
+      axis_name: a mesh axis: `train_step` then runs per device inside `jax.shard_map` (see
+        parallel.py) on a state whose per-env fields hold B / D envs, and reduces over the
+        axis. `init` always builds the global state.
     """
     config.validate()
     sizes = env_sizes(reset_fn, action_size)
@@ -339,7 +365,7 @@ def make_train_step(
     actor, critic = networks.actor, networks.critic
     optimizer = optax.inject_hyperparams(optax.adam)(learning_rate=1e-3)
     v_reset, v_step = jax.vmap(reset_fn), jax.vmap(step_fn)
-    num_envs, num_mb, mb_size = config.num_envs, config.num_minibatches, config.minibatch_size
+    num_envs, num_mb = config.num_envs, config.num_minibatches
 
     @jax.jit
     def init_jit(key: jax.Array, hyper: PPOHyper) -> TrainState:
@@ -372,13 +398,27 @@ def make_train_step(
             pass  # traced under vmap/jit: the caller validates the concrete batch
         return init_jit(key, hyper)
 
+    def num_devices() -> int:
+        return 1 if axis_name is None else jax.lax.axis_size(axis_name)
+
+    def sample_action(key: jax.Array, mean: jax.Array, std: jax.Array) -> jax.Array:
+        if axis_name is None:
+            return nets.gaussian_sample(key, mean, std)
+        # The key is replicated: draw the global [B, A] noise and keep this device's rows, so
+        # envs get the noise they would get on one device (and never the same as a neighbour).
+        num_local = mean.shape[0]
+        noise = jax.random.normal(key, (num_local * num_devices(),) + mean.shape[1:], mean.dtype)
+        start = jax.lax.axis_index(axis_name) * num_local
+        return mean + std * jax.lax.dynamic_slice_in_dim(noise, start, num_local)
+
     def rollout_step(state: TrainState, _) -> tuple[TrainState, tuple[Transition, Metrics]]:
-        """One env step of all B envs; the carry is the train state (params held fixed)."""
+        """One env step of all (local) envs; the carry is the train state (params held fixed)."""
+        num_local = state.episode_return.shape[0]
         key, key_act = jax.random.split(state.key)
         obs = state.env_state.obs
         obs_n = _normalize_obs(config, state.normalizer, obs)
         carry, (mean, std) = actor.apply(state.params.actor, state.policy_carry, obs_n)
-        action = nets.gaussian_sample(key_act, mean, std)
+        action = sample_action(key_act, mean, std)
         env_state = v_step(state.env_state, action)
         # One critic call for V(obs) and V(final_obs): twice the batch, same weights.
         final_n = _normalize_obs(config, state.normalizer, env_state.final_obs)
@@ -391,7 +431,7 @@ def make_train_step(
         # A new episode starts with a fresh recurrent state.
         carry = jax.tree.map(
             lambda r, c: jnp.where(done.reshape((-1,) + (1,) * (c.ndim - 1)), r, c),
-            actor.init_carry((num_envs,)), carry,
+            actor.init_carry((num_local,)), carry,
         )  # fmt: skip
         stats = {
             "done_return": jnp.sum(jnp.where(done, ep_return, 0.0)),
@@ -417,8 +457,10 @@ def make_train_step(
         batch, advantages, returns = minibatch
         grad_fn = jax.value_and_grad(ppo_loss, has_aux=True)
         (_, metrics), grads = grad_fn(
-            params, normalizer, batch, advantages, returns, hyper, networks, config
+            params, normalizer, batch, advantages, returns, hyper, networks, config, axis_name
         )
+        # Equal-sized local minibatches: the global mean loss's gradient is the mean gradient.
+        grads, metrics = _pmean((grads, metrics), axis_name)
         # Clip the global gradient norm (actor and critic together).
         grad_norm = jnp.sqrt(sum(jnp.sum(jnp.square(g)) for g in jax.tree.leaves(grads)))
         scale = jnp.minimum(1.0, hyper.max_grad_norm / (grad_norm + 1e-6))
@@ -437,6 +479,16 @@ def make_train_step(
     def train_step(state: TrainState) -> tuple[TrainState, Metrics]:
         key, key_rollout, key_sgd = jax.random.split(state.key, 3)
         hyper = state.hyper
+        # Local sizes (global ones without axis_name), from the state's static shapes.
+        num_local = state.episode_return.shape[0]
+        if num_local * num_devices() != num_envs:
+            raise ValueError(f"train state holds {num_local} envs per device, expected "
+                             f"num_envs={num_envs} / {num_devices()} devices")
+        batch_size = config.unroll_length * num_local
+        mb_size = batch_size // num_mb
+        if batch_size % num_mb:
+            raise ValueError(f"per-device batch {batch_size} is not divisible by "
+                             f"num_minibatches={num_mb}")
 
         # COLLECT ROLLOUT: [T, B] transitions with the current params and statistics.
         rolled, (traj, step_stats) = jax.lax.scan(
@@ -449,17 +501,22 @@ def make_train_step(
             hyper.gamma, hyper.gae_lambda,
         )  # fmt: skip
         if config.normalize_advantage and not config.advantage_per_minibatch:
-            advantages = _standardize(advantages)
+            advantages = _standardize(advantages, axis_name)
         flat = jax.tree.map(
-            lambda x: x.reshape((config.batch_size,) + x.shape[2:]), (traj, advantages, returns)
+            lambda x: x.reshape((batch_size,) + x.shape[2:]), (traj, advantages, returns)
         )
 
-        # SGD EPOCHS: a fresh permutation per epoch, scanned minibatches inside.
+        # SGD EPOCHS: a fresh permutation per epoch, scanned minibatches inside. Data parallel:
+        # each device permutes its own samples (its own key), so a global minibatch is 1/M of
+        # every device's samples, not a slice of one global permutation as on one device.
         def epoch(carry, key_perm):
-            perm = jax.random.permutation(key_perm, config.batch_size)
-            shuffled = jax.tree.map(
-                lambda x: jnp.take(x, perm, axis=0).reshape((num_mb, mb_size) + x.shape[1:]), flat
-            )
+            if num_devices() > 1:
+                key_perm = jax.random.fold_in(key_perm, jax.lax.axis_index(axis_name))
+            shuffled = flat
+            if config.shuffle_minibatches:
+                perm = jax.random.permutation(key_perm, batch_size)
+                shuffled = jax.tree.map(lambda x: jnp.take(x, perm, axis=0), flat)
+            shuffled = jax.tree.map(lambda x: x.reshape((num_mb, mb_size) + x.shape[1:]), shuffled)
             return jax.lax.scan(
                 lambda c, mb: minibatch_step(state.normalizer, hyper, c, mb), carry, shuffled
             )
@@ -472,14 +529,18 @@ def make_train_step(
         normalizer = norm.update_obs_normalizer(
             state.normalizer, traj.obs, config.normalizer_until,
             update_policy=config.normalize_policy_obs, update_critic=config.normalize_critic_obs,
+            axis_name=axis_name,
         )  # fmt: skip
 
-        # METRICS: means over minibatch updates and over the rollout.
+        # METRICS: means over minibatch updates and over the rollout (and the devices).
         sums = jax.tree.map(jnp.sum, step_stats)
+        if axis_name is not None:
+            sums = jax.lax.psum(sums, axis_name)
         metrics = {f"train/{k}": jnp.mean(v) for k, v in sgd_metrics.items()}
-        metrics.update({k: jnp.mean(v) for k, v in step_stats.items() if k.startswith("env/")})
-        metrics["train/reward_mean"] = jnp.mean(step_stats["reward"])
-        metrics["train/value_mean"] = jnp.mean(traj.value)
+        rollout = {k: jnp.mean(v) for k, v in step_stats.items() if k.startswith("env/")}
+        rollout["train/reward_mean"] = jnp.mean(step_stats["reward"])
+        rollout["train/value_mean"] = jnp.mean(traj.value)
+        metrics.update(_pmean(rollout, axis_name))
         metrics["episode/return"] = _nan_mean(sums["done_return"], sums["done_count"])
         metrics["episode/length"] = _nan_mean(sums["done_length"], sums["done_count"])
         metrics["episode/count"] = sums["done_count"]

@@ -262,10 +262,15 @@ def robot_mass(env: env_lib.Env) -> float:
     return float(np.sum(env.mj_model.body_mass[1:]))
 
 
-def to_gait_record(trace: Trace, env: env_lib.Env) -> gait.GaitRecord:
-    """The trace as a gait.GaitRecord [T, N, ...] (see `episode_ends` for alive and fell)."""
+def to_gait_record(trace: Trace, env: env_lib.Env, warmup_steps: int = 0) -> gait.GaitRecord:
+    """The trace as a gait.GaitRecord [T, N, ...] (see `episode_ends` for alive and fell).
+
+    The first `warmup_steps` steps (the start from standing) are marked not alive, so gait
+    metrics skip them; a fall during them still counts.
+    """
     sig = trace.signals
     alive, fell, _ = episode_ends(trace)
+    alive = alive & (np.arange(alive.shape[0]) >= warmup_steps)[:, None]
     f = lambda x: np.asarray(x, np.float32)  # noqa: E731
     return gait.GaitRecord(
         contact=np.asarray(sig.foot_contact, bool), contact_force=f(sig.foot_force),
@@ -276,3 +281,54 @@ def to_gait_record(trace: Trace, env: env_lib.Env) -> gait.GaitRecord:
         alive=alive, fell=fell, mass=robot_mass(env) + f(trace.added_mass),
         dt=float(env.cfg.control_dt),
     )  # fmt: skip
+
+
+def group_stats(trace: Trace, groups: list, dt: float) -> dict[str, dict]:
+    """{str(group): episodes, falls, success_rate, survival_time_s}; groups: one per episode."""
+    alive, fell, _ = episode_ends(trace)
+    out = {}
+    for g in dict.fromkeys(groups):
+        sel = np.asarray([x == g for x in groups])
+        falls = int(fell[:, sel].any(axis=0).sum())
+        out[str(g)] = {
+            "episodes": int(sel.sum()), "falls": falls, "success_rate": 1.0 - falls / sel.sum(),
+            "survival_time_s": float(alive[:, sel].sum(axis=0).mean() * dt),
+        }  # fmt: skip
+    return out
+
+
+def sweep(
+    env: env_lib.Env, policy: JaxPolicy, terrain_cfg: terrain_lib.TerrainConfig,
+    levels: list[int], num_steps: int, commands: np.ndarray, key: jax.Array,
+) -> list[dict]:
+    """Success per (column type, level) of the env's map, len(commands) episodes each.
+
+    Every (type, level) batch has the same shapes, so the sweep reuses one compiled rollout.
+    Episode i runs commands[i] on the i-th column of that type (nearest the centre first).
+    """
+    diff = terrain_lib.difficulties(terrain_cfg)
+    n, rows = len(commands), []
+    for tile in dict.fromkeys(terrain_lib.column_names(terrain_cfg)):
+        cols = select_columns(terrain_cfg, env.terrain, tile)
+        for level in levels:
+            key, sub = jax.random.split(key)
+            c = np.asarray([cols[i % len(cols)] for i in range(n)])
+            trace = run_episodes(env, policy, num_steps, sub, c, np.full(n, level), commands)
+            stats = group_stats(trace, [0] * n, env.cfg.control_dt)["0"]
+            param = terrain_lib.PARAMETER_OF.get(tile)
+            value = terrain_lib.defining_parameter(terrain_cfg, tile, diff[level]) if param else None
+            rows.append({
+                "type": tile, "level": int(level), "difficulty": float(diff[level]),
+                "parameter": param, "value": None if value is None else float(value), **stats,
+                "ends": end_causes(trace),
+            })  # fmt: skip
+    return rows
+
+
+def subset(record: gait.GaitRecord, episodes: list[int]) -> gait.GaitRecord:
+    """The record restricted to the given episodes (axis 1)."""
+    idx = np.asarray(episodes)
+    fields = {f.name: np.asarray(getattr(record, f.name))[:, idx]
+              for f in dataclasses.fields(record) if f.name not in ("mass", "dt")}  # fmt: skip
+    mass = np.broadcast_to(np.asarray(record.mass), (record.shape[1],))[idx]
+    return record.replace(mass=mass, **fields)

@@ -212,4 +212,5 @@ def sense(
         joint_torque=tau,
         body_contact=body_contacts(terrain, ids, data.xpos, data.xmat, body_tol),
     )
-    return jax.tree.map(jnp.nan_to_num, signals)
+    floats = lambda x: jnp.nan_to_num(x) if jnp.issubdtype(x.dtype, jnp.floating) else x
+    return jax.tree.map(floats, signals)

@@ -31,7 +31,7 @@ import numpy as np
 from catwalk_jax import checkpoint as ckpt
 from catwalk_jax import config as config_lib
 from catwalk_jax import env as env_lib
-from catwalk_jax import ppo
+from catwalk_jax import parallel, ppo
 from catwalk_jax.config import ConfigError
 
 EXIT_USAGE = 2
@@ -53,11 +53,13 @@ class Trainer:
     policy_fn: Any
 
 
-def build(resolved: config_lib.Resolved) -> Trainer:
+def build(resolved: config_lib.Resolved, axis_name: str | None = None) -> Trainer:
+    """`axis_name`: build the train step for `parallel.make_sharded_train_chunk`."""
     key_terrain = jax.random.fold_in(jax.random.PRNGKey(resolved.train.seed), 1)
     env = env_lib.make_env(resolved.env, resolved.terrain, key_terrain)
     reset_fn, step_fn = env.bind()
-    init, train_step = ppo.make_train_step(reset_fn, step_fn, resolved.ppo, action_size=12)
+    init, train_step = ppo.make_train_step(reset_fn, step_fn, resolved.ppo, action_size=12,
+                                           axis_name=axis_name)
     num_seeds = resolved.train.num_seeds
     hyper = resolved.hyper
     if num_seeds > 1:
@@ -116,7 +118,10 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
           raw_cfg: Any = None) -> dict:
     """Run (or continue) one training run into `out_dir`. Returns the summary dict."""
     cfg = resolved.train
-    trainer = build(resolved)
+    parallel.initialize_distributed()
+    mesh = _mesh(cfg.num_devices, resolved.ppo.num_envs)  # None: one device, the plain path
+    env_axis = 1 if cfg.num_seeds > 1 else 0  # per-env leaves are [S, B, ...] with seeds
+    trainer = build(resolved, axis_name=parallel.AXIS if mesh else None)
     key = jax.random.PRNGKey(cfg.seed)
     ckpt_dir = os.path.join(out_dir, "checkpoints")
 
@@ -124,7 +129,8 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
     if resume:
         abstract = jax.eval_shape(trainer.init, key)
         start_iteration, state = ckpt.restore(ckpt_dir, abstract)
-        state = jax.device_put(state)
+        state = (jax.device_put(state) if mesh is None
+                 else parallel.shard_train_state(state, mesh, env_axis))
     else:
         _prepare_new_dir(out_dir)
         with open(os.path.join(out_dir, "config.yaml"), "w") as f:
@@ -144,14 +150,18 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
     try:
         if state is None:
             log.note("initialising envs and networks ...")
-            state = trainer.init(key)
+            init = trainer.init if mesh is None else parallel.make_sharded_init(
+                trainer.init, mesh, env_axis)
+            state = init(key)
         iteration = start_iteration
         metrics: dict[str, float] = {}
         while iteration < cfg.iterations:
             k = min(cfg.chunk_iterations, cfg.iterations - iteration)
             first = k not in chunks
             if first:
-                chunks[k] = ppo.make_train_chunk(trainer.train_step, k)
+                chunks[k] = (ppo.make_train_chunk(trainer.train_step, k) if mesh is None else
+                             parallel.make_sharded_train_chunk(trainer.train_step, k, mesh,
+                                                               env_axis))
                 log.note(f"compiling the train step (XLA, {k} iterations per chunk) ...")
             t0 = time.time()
             state, device_metrics = chunks[k](state)
@@ -176,9 +186,18 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
             log.log(iteration, env_steps, metrics)
             due = cfg.checkpoint_every and (iteration // cfg.checkpoint_every
                                             > (iteration - k) // cfg.checkpoint_every)
-            if due or iteration >= cfg.iterations:
-                ckpt.save(ckpt_dir, iteration, state, meta)
+            out_of_time = bool(cfg.time_limit_min) and (
+                time.time() - t_start > 60.0 * cfg.time_limit_min)
+            if out_of_time:
+                log.note(f"time limit of {cfg.time_limit_min} min reached at iteration "
+                         f"{iteration}; saving and stopping")
+                summary["stopped_by_time_limit"] = True
+            if due or iteration >= cfg.iterations or out_of_time:
+                ckpt.save(ckpt_dir, iteration, state if mesh is None else parallel.to_host(state),
+                          meta)
                 last_saved = iteration
+            if out_of_time:
+                break
         summary.update(_summary(resolved, state, metrics, time.time() - t_start, compile_s,
                                 steady_steps, steady_s, iteration))
     except NonFiniteError as err:
@@ -192,6 +211,15 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
     with open(os.path.join(out_dir, "summary.json"), "w") as f:
         json.dump(summary, f, indent=1)
     return summary
+
+
+def _mesh(num_devices: int, num_envs: int):
+    """The data-parallel mesh, or None when training runs on one device."""
+    try:
+        mesh = parallel.local_mesh(num_devices, num_envs)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    return mesh if mesh.size > 1 else None
 
 
 def _summary(resolved, state, metrics, wall_s, compile_s, steady_steps, steady_s, iteration):
@@ -247,6 +275,7 @@ def _plan(overrides: list[str]) -> tuple[config_lib.Resolved, Any, str, bool]:
     else:
         raw = config_lib.compose(overrides)
     resolved = config_lib.resolve(raw)
+    _mesh(resolved.train.num_devices, resolved.ppo.num_envs)  # enough devices, divisible envs
     out_dir = resolved.train.out_dir or _default_out_dir(resolved.train.experiment)
     raw.out_dir = out_dir
     return resolved, raw, out_dir, bool(resume_dir)
@@ -255,6 +284,7 @@ def _plan(overrides: list[str]) -> tuple[config_lib.Resolved, Any, str, bool]:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     try:
+        parallel.initialize_distributed()  # before any other JAX call (multi-host runs)
         multirun, overrides = _split_args(argv)
         jobs = config_lib.expand_sweep(overrides) if multirun else [overrides]
         if multirun:

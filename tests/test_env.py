@@ -246,6 +246,42 @@ def test_evaluation_config_turns_everything_off():
     assert not (r.friction or r.added_mass or r.com_offset)
 
 
+def test_other_configs_trace_with_the_right_shapes(env, state0):
+    """Privileged extras (critic 262) and the statically randomization-free eval config trace;
+    eval_shape traces without compiling."""
+    for cfg, critic in [
+        (dataclasses.replace(env.cfg, privileged_extras=True), 262),
+        (env.cfg.evaluation(), 235),
+    ]:
+        other = go1_env.make_env(cfg, env.terrain_cfg, jax.random.key(0), terrain_map=env.terrain)
+        state = jax.eval_shape(go1_env.reset, other.params, jax.random.key(0))
+        assert state.obs.critic.shape == (critic,)
+        out = jax.eval_shape(go1_env.step, other.params, state, jnp.zeros(12))
+        assert out.obs.critic.shape == (critic,) and out.obs.policy.shape == (48,)
+
+
+def test_randomization_sets_the_episode_model(env):
+    rand = go1_env.dr_lib.sample(jax.random.key(4), env.params.rand)
+    ids = env.static.ids
+    model = go1_env._episode_model(env.params, rand)
+    assert float(model.geom_friction[ids.terrain_geom, 0]) == pytest.approx(float(rand.friction))
+    lo, hi = env.cfg.randomization.friction_range
+    assert lo <= float(rand.friction) <= hi
+    nominal_mass = float(env.params.model.body_mass[ids.trunk_body])
+    assert float(model.body_mass[ids.trunk_body]) == pytest.approx(
+        nominal_mass + float(rand.added_mass), rel=1e-5
+    )
+    np.testing.assert_allclose(
+        model.body_ipos[ids.trunk_body],
+        env.params.model.body_ipos[ids.trunk_body] + rand.com_offset,
+        atol=1e-6,
+    )
+    # Evaluation ranges collapse to the nominal robot.
+    nominal = go1_env.dr_lib.sample(jax.random.key(4), env.params.rand.nominal())
+    assert float(nominal.added_mass) == 0.0 and float(nominal.friction) == 1.0
+    np.testing.assert_allclose(nominal.motor_strength, 1.0)
+
+
 def test_step_compiles_once(env, state0, flat_params):
     """Other params values (weights, flat ground, eval settings) and states reuse one trace."""
     STEP(env.params, state0, jnp.zeros((B, 12)))
@@ -253,3 +289,7 @@ def test_step_compiles_once(env, state0, flat_params):
     out = STEP(env.params.replace(weights=weights), state0, jnp.ones((B, 12)))
     STEP(flat_params, out, jnp.zeros((B, 12)))
     assert TRACES["step"] == 1
+    # One executable too (argument placement could force a recompile without a retrace).
+    if hasattr(STEP, "_cache_size"):
+        assert STEP._cache_size() == 1
+        assert RESET._cache_size() == 1
