@@ -4,10 +4,10 @@
         [--steps 50] [--breakdown-batch 256] [--full-terrain]
 
 Per terrain and batch size it prints the compile time (trace + XLA) apart from the run time
-(median of 3 runs of the compiled scan). Then, at one batch size, a cost breakdown of the
+(best of 5 runs of the compiled scan). Then, at one batch size, a cost breakdown of the
 step's parts, each timed alone as a scan of the same length over the same batch:
   physics+PD      the 5 mjx.step substeps with the PD law recomputed at each (the env's loop)
-  physics, const  the same substeps with the torque held from the first substep
+  physics, torque held  the same substeps with the torque held from the first substep
   height queries  elevation scan (187 points) + foot and body-point height_at (35 points)
   reset path      building a fresh episode (done every step for every env, then selected)
 The differences tell what the PD loop and the height queries add to a step.
@@ -31,17 +31,18 @@ from catwalk_jax import sensing
 from catwalk_jax import terrain as terrain_lib
 
 
-def _timed(fn, *args) -> tuple[float, float]:
-    """(compile s, median run s) of jit(fn)(*args)."""
+def _timed(fn, *args, repeats: int = 5) -> tuple[float, float]:
+    """(compile s, best run s of `repeats`) of jit(fn)(*args); the best run is the least
+    disturbed by other load on a shared machine."""
     t0 = time.perf_counter()
     compiled = jax.jit(fn).lower(*args).compile()
     compile_s = time.perf_counter() - t0
     times = []
-    for _ in range(3):
+    for _ in range(repeats):
         t0 = time.perf_counter()
         jax.block_until_ready(compiled(*args))
         times.append(time.perf_counter() - t0)
-    return compile_s, float(np.median(times))
+    return compile_s, float(np.min(times))
 
 
 _RESET_ONE = jax.jit(go1_env.reset)  # compiled once per env, not once per batch size
@@ -136,7 +137,7 @@ def reset_rollout(steps: int, forward: bool):
 
 
 def make(terrain: str, full: bool):
-    overrides = {} if full else dict(num_levels=2, num_cols=4, border=2.0)
+    overrides = {} if full else {"num_levels": 2, "num_cols": 4, "border": 2.0}
     tcfg = terrain_lib.preset(terrain, **overrides)
     return go1_env.make_env(go1_env.EnvConfig(), tcfg, jax.random.key(0))
 

@@ -26,16 +26,32 @@ import time
 def _parse() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--task", choices=("go1", "point_mass"), default="go1")
-    parser.add_argument("--experiment", default="blind_flat_baseline",
-                        help="experiments/*.yaml for the Go1 env and PPO settings")
-    parser.add_argument("--envs-per-device", type=int, default=None,
-                        help="default: the experiment's num_envs (go1), 256 (point_mass)")
-    parser.add_argument("--devices", type=int, nargs="*", default=None,
-                        help="device counts to time (default: 1 and all)")
+    parser.add_argument(
+        "--experiment",
+        default="blind_flat_baseline",
+        help="experiments/*.yaml for the Go1 env and PPO settings",
+    )
+    parser.add_argument(
+        "--envs-per-device",
+        type=int,
+        default=None,
+        help="default: the experiment's num_envs (go1), 256 (point_mass)",
+    )
+    parser.add_argument(
+        "--devices",
+        type=int,
+        nargs="*",
+        default=None,
+        help="device counts to time (default: 1 and all)",
+    )
     parser.add_argument("--chunk-iterations", type=int, default=5)
     parser.add_argument("--chunks", type=int, default=4, help="timed chunks after the first")
-    parser.add_argument("--force-host-devices", type=int, default=0,
-                        help="CPU: fake this many devices (XLA_FLAGS), for a smoke check")
+    parser.add_argument(
+        "--force-host-devices",
+        type=int,
+        default=0,
+        help="CPU: fake this many devices (XLA_FLAGS), for a smoke check",
+    )
     parser.add_argument("--json", default="", help="also write the results to this file")
     return parser.parse_args()
 
@@ -46,15 +62,22 @@ def _builder(args, jax, ppo):
         from catwalk_jax import control_tasks as ct
 
         task = ct.point_mass_task(episode_length=100)
-        base = ppo.PPOConfig(num_envs=256, unroll_length=24, num_minibatches=4, num_epochs=5,
-                             actor_hidden_sizes=(64, 64), critic_hidden_sizes=(64, 64))
+        base = ppo.PPOConfig(
+            num_envs=256,
+            unroll_length=24,
+            num_minibatches=4,
+            num_epochs=5,
+            actor_hidden_sizes=(64, 64),
+            critic_hidden_sizes=(64, 64),
+        )
 
         def configure(num_envs):
             config = dataclasses.replace(base, num_envs=num_envs)
 
             def make(axis_name):
-                init, step = ppo.make_train_step(task.reset, task.step, config,
-                                                 task.action_size, axis_name=axis_name)
+                init, step = ppo.make_train_step(
+                    task.reset, task.step, config, task.action_size, axis_name=axis_name
+                )
                 return (lambda key: init(key)), step
 
             return config, make
@@ -95,12 +118,12 @@ def _time(args, jax, ppo, parallel, configure, num_devices: int, envs_per_device
         chunk = parallel.make_sharded_train_chunk(step, k, mesh)
     jax.block_until_ready(state)
     t0 = time.perf_counter()
-    state, metrics = jax.block_until_ready(chunk(state))
+    state, _ = jax.block_until_ready(chunk(state))
     first_s = time.perf_counter() - t0
     times = []
     for _ in range(args.chunks):
         t0 = time.perf_counter()
-        state, metrics = jax.block_until_ready(chunk(state))
+        state, _ = jax.block_until_ready(chunk(state))
         times.append(time.perf_counter() - t0)
     times.sort()
     steady = times[len(times) // 2]
@@ -118,8 +141,10 @@ def main() -> int:
     args = _parse()
     if args.force_host_devices:
         os.environ["JAX_PLATFORMS"] = "cpu"
-        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_"
-                                   f"platform_device_count={args.force_host_devices}").strip()
+        os.environ["XLA_FLAGS"] = (
+            os.environ.get("XLA_FLAGS", "") + " --xla_force_host_"
+            f"platform_device_count={args.force_host_devices}"
+        ).strip()
     import jax
 
     from catwalk_jax import parallel, ppo
@@ -133,15 +158,21 @@ def main() -> int:
     default_envs, configure = _builder(args, jax, ppo)
     envs_per_device = args.envs_per_device or default_envs
     kind = jax.local_devices()[0].device_kind
-    print(f"{args.task}: {envs_per_device} envs per device, {available} x {kind}, "
-          f"{args.chunk_iterations} iterations per chunk, jax {jax.__version__}", flush=True)
+    print(
+        f"{args.task}: {envs_per_device} envs per device, {available} x {kind}, "
+        f"{args.chunk_iterations} iterations per chunk, jax {jax.__version__}",
+        flush=True,
+    )
     rows = []
     for count in counts:
         row = _time(args, jax, ppo, parallel, configure, count, envs_per_device)
         rows.append(row)
-        print(f"  {count} device(s): {row['num_envs']} envs, {row['env_steps_per_s']:.0f} "
-              f"env steps/s ({row['iterations_per_s']} it/s), first chunk "
-              f"{row['first_chunk_s']} s", flush=True)
+        print(
+            f"  {count} device(s): {row['num_envs']} envs, {row['env_steps_per_s']:.0f} "
+            f"env steps/s ({row['iterations_per_s']} it/s), first chunk "
+            f"{row['first_chunk_s']} s",
+            flush=True,
+        )
     base = next((r for r in rows if r["devices"] == 1), None)
     for row in rows:
         if base is not None:
@@ -149,10 +180,17 @@ def main() -> int:
             row["efficiency"] = round(row["speedup"] / row["devices"], 3)
     if base is not None:
         for row in rows[1:]:
-            print(f"  scaling 1 -> {row['devices']}: speedup {row['speedup']:.2f}x, "
-                  f"efficiency {row['efficiency']:.0%}")
-    result = {"task": args.task, "experiment": args.experiment, "device_kind": kind,
-              "envs_per_device": envs_per_device, "rows": rows}
+            print(
+                f"  scaling 1 -> {row['devices']}: speedup {row['speedup']:.2f}x, "
+                f"efficiency {row['efficiency']:.0%}"
+            )
+    result = {
+        "task": args.task,
+        "experiment": args.experiment,
+        "device_kind": kind,
+        "envs_per_device": envs_per_device,
+        "rows": rows,
+    }
     print("RESULT " + json.dumps(result))
     if args.json:
         with open(args.json, "w") as f:

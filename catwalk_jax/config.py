@@ -58,7 +58,9 @@ class TrainConfig:
     progress: bool = True  # console progress bar
     tensorboard: bool = True
     evaluate: bool = False  # gait evaluation of the final policy (see evaluate.py)
-    eval_episodes: int = 8
+    eval_episodes: int = 4
+    eval_seconds: float = 10.0
+    eval_shipped: bool = True  # also evaluate the policies shipped in catwalk_jax/policies
     env: env_lib.EnvConfig = dataclasses.field(default_factory=env_lib.EnvConfig)
     terrain: TerrainSection = dataclasses.field(default_factory=TerrainSection)  # type: ignore[valid-type]
     ppo: ppo_lib.PPOConfig = dataclasses.field(default_factory=ppo_lib.PPOConfig)

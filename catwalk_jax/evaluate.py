@@ -1,4 +1,4 @@
-"""Gait evaluation of exported policies: metrics, plots, a report and videos in one folder.
+r"""Gait evaluation of exported policies: metrics, plots, a report and videos in one folder.
 
     python -m catwalk_jax.evaluate policy=runs/shaped/policy.npz policy=base=runs/flat/policy.npz \
         terrain=flat episodes=4 seconds=10 out=outputs/eval_flat
@@ -8,7 +8,7 @@
 Keys (key=value; `policy` may repeat, as PATH or NAME=PATH):
   terrain=PRESET (flat)   tile=TYPE level=K|max (all columns, level 0)   terrain.FIELD=VALUE
   episodes=N (4)  seconds=S (10)  commands=vx:vy:wz,... (1:0:0,0.5:0:0,0.5:0:0.5,0:0.5:0)
-  noise=, dr=, pushes= (false)  warmup_s=1  video=true  video_seconds=8
+  noise=, dr=, pushes= (false)  warmup_s=1  video=true  video_seconds=6
   sweep=false  sweep_levels=0,4,9  seed=0  out=DIR (outputs/eval-<time>)  overwrite=false
 Episode i runs command i mod len(commands) on the i-th selected column (nearest the centre
 first), facing +x. Noise, domain randomization and pushes are off unless switched on.
@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 import pathlib
 import sys
@@ -50,7 +49,7 @@ class EvalSettings:
     """What to evaluate on. Field comments are the CLI reference."""
 
     terrain: str = "flat"  # terrain preset (terrain.PRESETS)
-    terrain_overrides: tuple[tuple[str, Any], ...] = ()  # TerrainConfig field overrides
+    terrain_overrides: tuple[tuple[str, Any], ...] = ()  # TerrainConfig fields (or a dict)
     tile: str | None = None  # terrain type of the columns to use (None: every column)
     level: int | str = 0  # terrain level (row), or "max"
     episodes: int = 4
@@ -61,10 +60,20 @@ class EvalSettings:
     pushes: bool = False
     video: bool = True
     warmup_s: float = 1.0  # gait metrics skip the first min(warmup_s, seconds / 2)
-    video_seconds: float = 8.0
+    video_seconds: float = 6.0
     sweep: bool = False  # success per (column type, level) over the whole preset
     sweep_levels: tuple[int, ...] | None = None  # default: 3 levels from easiest to hardest
     seed: int = 0
+
+    def __post_init__(self):
+        # Accept dicts and lists from Python callers; store hashable tuples.
+        fix = {
+            "terrain_overrides": tuple(dict(self.terrain_overrides).items()),
+            "commands": tuple(tuple(float(v) for v in c) for c in self.commands),
+            "sweep_levels": None if self.sweep_levels is None else tuple(self.sweep_levels),
+        }
+        for name, value in fix.items():
+            object.__setattr__(self, name, value)
 
     def terrain_config(self) -> terrain_lib.TerrainConfig:
         try:
@@ -129,17 +138,20 @@ class EvalResults:
 
 
 def _policy_names(policies: Mapping[str, str] | Sequence[str] | str) -> dict[str, str]:
+    """{name: path}; unnamed paths (or (None, path) pairs) are named after their run folder
+    (`runs/x/policy.npz` -> x) or file stem, made unique with a suffix."""
     if isinstance(policies, Mapping):
-        return dict(policies)
-    policies = [policies] if isinstance(policies, str) else list(policies)
+        return {str(k): str(v) for k, v in policies.items()}
+    items = [policies] if isinstance(policies, str) else list(policies)
+    items = [(None, x) if isinstance(x, str) else tuple(x) for x in items]
     names: dict[str, str] = {}
-    for path in policies:
+    for given, path in items:
         p = pathlib.Path(path)
-        base = p.parent.name if p.stem == "policy" and p.parent.name else p.stem
+        base = given or (p.parent.name if p.stem == "policy" and p.parent.name else p.stem)
         name, k = base or "policy", 2
         while name in names:
             name, k = f"{base}_{k}", k + 1
-        names[name] = path
+        names[name] = str(path)
     return names
 
 
@@ -206,12 +218,6 @@ def _episode_commands(settings: EvalSettings) -> np.ndarray:
     return np.asarray([c[i % len(c)] for i in range(settings.episodes)], np.float32)
 
 
-def _sweep_levels(settings: EvalSettings, terrain_cfg) -> list[int]:
-    if settings.sweep_levels is not None:
-        return list(settings.sweep_levels)
-    return sorted({int(round(x)) for x in np.linspace(0, terrain_cfg.num_levels - 1, 3)})
-
-
 def evaluate(
     policies: Mapping[str, str] | Sequence[str] | str,
     out_dir: str | os.PathLike | None = None,
@@ -266,12 +272,13 @@ def evaluate(
             built[cfg] = rollout.make_eval_env(policy.meta, terrain_cfg, key_env, *flags,
                                                terrain_map=terrain_map)  # fmt: skip
         env = envs[name] = built[cfg]
+        # Every policy gets the same key: the same spawns, a paired comparison.
         traces[name], records[name], reports[name], entry = _evaluate_policy(
             name, names[name], policy, env, settings, columns, level, terrain_cfg, key_eval
         )
         if settings.sweep:
             entry["sweep"] = rollout.sweep(
-                env, policy, terrain_cfg, _sweep_levels(settings, terrain_cfg),
+                env, policy, terrain_cfg, settings.sweep_levels,
                 settings.num_steps(env.cfg.control_dt), _episode_commands(settings), key_sweep,
             )  # fmt: skip
         metrics["policies"][name] = entry
@@ -296,28 +303,6 @@ def _settings_json(settings: EvalSettings, terrain_cfg, level: int) -> dict:
 # Outputs.
 
 
-def _render_model(env, base_xy: np.ndarray, margin: float = 3.0):
-    """A MjModel whose heightfield is only the patch of the map around `base_xy` [T, 2]
-    (+ margin): rendering cost grows with the triangles drawn, and a full map of 1M cells
-    takes about 1.5 s a frame in software GL, a patch under 0.1 s."""
-    from catwalk_jax import model as go1
-
-    spec, heights = env.hfield, np.asarray(env.terrain.heights)
-    lo = np.floor((base_xy.min(0) - margin - (spec.origin_x, spec.origin_y)) / spec.cell_size)
-    hi = np.ceil((base_xy.max(0) + margin - (spec.origin_x, spec.origin_y)) / spec.cell_size)
-    (ix0, iy0), (ix1, iy1) = np.maximum(lo, 0).astype(int), hi.astype(int) + 1
-    ix1, iy1 = min(ix1, spec.ncol), min(iy1, spec.nrow)
-    if ix1 - ix0 < 2 or iy1 - iy0 < 2:
-        return env.mj_model
-    patch = dataclasses.replace(
-        spec, nrow=iy1 - iy0, ncol=ix1 - ix0, origin_x=spec.origin_x + ix0 * spec.cell_size,
-        origin_y=spec.origin_y + iy0 * spec.cell_size,
-    )  # fmt: skip
-    model = go1.build_mj_model(patch)
-    go1.set_heights_mj(model, patch, heights[iy0:iy1, ix0:ix1])
-    return model
-
-
 def _video(path, name, trace, env, record, settings) -> dict:
     """MP4 of episode 0 (until its first end, at most video_seconds) and a still frame."""
     from catwalk_jax import rollout, video
@@ -329,7 +314,7 @@ def _video(path, name, trace, env, record, settings) -> dict:
     cmd = _cmd_label(np.asarray(trace.command)[0, 0])
     labels = [f"{name}  t={i * VIDEO_EVERY * record.dt:4.1f} s  {cmd}" for i in range(len(qpos))]
     width, height = VIDEO_SIZE
-    model = _render_model(env, qpos[:, :2])
+    model = rollout.render_model(env, qpos[:, :2])
     frames = video.render_frames(model, qpos, width=width, height=height, labels=labels)
     fps = 1.0 / (record.dt * VIDEO_EVERY)
     video.write_video(path / f"{name}.mp4", frames, fps=fps)
@@ -386,6 +371,10 @@ def _report(metrics: dict, images: dict[str, list[str]]) -> str:
     return "\n".join(lines)
 
 
+def _to_json(x):
+    return x.item() if isinstance(x, (np.floating, np.integer, np.bool_)) else str(x)
+
+
 def write_outputs(out, metrics, records, reports, traces, envs, settings) -> list[pathlib.Path]:
     """Plots, videos, metrics.json and report.md into `out`; returns the files written."""
     from catwalk_jax import plots, video
@@ -404,12 +393,12 @@ def write_outputs(out, metrics, records, reports, traces, envs, settings) -> lis
               plots.plot_symmetry(scalars, out / "symmetry.png"),
               plots.plot_gait_shares(scalars, out / "gait_shares.png")]  # fmt: skip
     files = footfall + trajectories + shared
+    md = lambda paths: [f"![{p.stem}]({p.name})" for p in paths]  # noqa: E731
     images = {
-        f"Footfall diagrams (episode 0, from {start:g} s)": [f"![{p.stem}]({p.name})" for p in footfall],
-        f"Foot trajectories (episode 0, from {start:g} s)":
-            [f"![{p.stem}]({p.name})" for p in trajectories],
-        "Base height, symmetry, gait classes": [f"![{p.stem}]({p.name})" for p in shared],
-    }  # fmt: skip
+        f"Footfall diagrams (episode 0, from {start:g} s)": md(footfall),
+        f"Foot trajectories (episode 0, from {start:g} s)": md(trajectories),
+        "Base height, symmetry, gait classes": md(shared),
+    }
     if settings.video:
         try:
             videos = []
@@ -423,68 +412,57 @@ def write_outputs(out, metrics, records, reports, traces, envs, settings) -> lis
             _log(f"no video: {err}")
             metrics["video_error"] = str(err)
     metrics["timing"]["outputs_s"] = round(time.time() - t0, 2)
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=1, default=_json_default))
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=1, default=_to_json))
     (out / "report.md").write_text(_report(metrics, images))
     return files + [out / "metrics.json", out / "report.md"]
-
-
-def _json_default(x):
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return str(x)
 
 
 # ---------------------------------------------------------------------------------------------
 # Command line.
 
 
-def _bool(key: str, value: str) -> bool:
+def _bool(value: str) -> bool:
     v = value.strip().lower()
-    if v in ("true", "1", "yes", "on"):
-        return True
-    if v in ("false", "0", "no", "off"):
-        return False
-    raise EvalError(f"{key}={value!r} must be true or false")
+    if v not in ("true", "1", "yes", "on", "false", "0", "no", "off"):
+        raise ValueError(value)
+    return v in ("true", "1", "yes", "on")
 
 
-def _number(key: str, value: str, kind=float):
-    try:
-        return kind(value)
-    except ValueError:
-        raise EvalError(f"{key}={value!r} must be {'an integer' if kind is int else 'a number'}") from None
+def _commands(text: str) -> tuple[tuple[float, ...], ...]:
+    items = [item.split(":") for item in text.split(",") if item]
+    if any(len(parts) != 3 for parts in items):
+        raise ValueError(text)
+    return tuple(tuple(float(v) for v in parts) for parts in items)
 
 
-def _scalar(text: str) -> Any:
+def _yaml(text: str) -> Any:
     """A terrain override value: YAML scalar or list (`0.1`, `true`, `[0.02, 0.06]`)."""
     import yaml
 
     try:
         value = yaml.safe_load(text)
     except yaml.YAMLError:
-        raise EvalError(f"cannot parse value {text!r}") from None
+        raise ValueError(text) from None
     return tuple(value) if isinstance(value, list) else value
 
 
-def _commands(text: str) -> tuple[tuple[float, float, float], ...]:
-    out = []
-    for item in filter(None, text.split(",")):
-        parts = item.split(":")
-        if len(parts) != 3:
-            raise EvalError(f"commands: {item!r} is not vx:vy:wz (e.g. commands=1:0:0,0.5:0:0.5)")
-        out.append(tuple(_number("commands", p) for p in parts))
-    return tuple(out)
-
-
-_FIELDS = {f.name for f in dataclasses.fields(EvalSettings)} - {"terrain_overrides"}
-_KEYS = sorted(_FIELDS | {"policy", "out", "overwrite"})
+# key: (parser, what it wants); parsers raise ValueError on a bad value.
+_PARSERS = {
+    **{k: (_bool, "true or false") for k in ("noise", "dr", "pushes", "video", "sweep")},
+    **{k: (int, "an integer") for k in ("episodes", "seed")},
+    **{k: (float, "a number") for k in ("seconds", "video_seconds", "warmup_s")},
+    "level": (lambda v: v if v == "max" else int(v), "an integer or max"),
+    "sweep_levels": (lambda v: tuple(int(x) for x in v.split(",") if x), "integers a,b,c"),
+    "commands": (_commands, "vx:vy:wz,... e.g. commands=1:0:0,0.5:0:0.5"),
+    "terrain": (str, "a preset"), "tile": (str, "a terrain type"),
+    "overwrite": (_bool, "true or false"),
+}  # fmt: skip
+_KEYS = sorted([*_PARSERS, "policy", "out"])
 
 
 def parse_args(argv: Sequence[str]) -> tuple[dict[str, str], str | None, bool, EvalSettings]:
     """key=value arguments -> (policies, out dir, overwrite, settings). Raises EvalError."""
-    policies: list[str] = []
-    named: dict[str, str] = {}
+    policies: list[tuple[str | None, str]] = []
     fields: dict[str, Any] = {}
     overrides: dict[str, Any] = {}
     out, overwrite = None, False
@@ -492,42 +470,32 @@ def parse_args(argv: Sequence[str]) -> tuple[dict[str, str], str | None, bool, E
         key, sep, value = arg.partition("=")
         if not sep:
             raise EvalError(f"argument {arg!r} is not key=value; keys: {', '.join(_KEYS)}")
-        if key == "policy":
-            name, sep, path = value.partition("=")
-            if sep:
-                named[name] = path
+        parser, wants = _PARSERS.get(key, (_yaml, "a YAML value"))
+        try:
+            if key == "policy":
+                name, sep, path = value.partition("=")
+                policies.append((name, path) if sep else (None, value))
+            elif key in ("out", "out_dir"):
+                out = value
+            elif key == "overwrite":
+                overwrite = _bool(value)
+            elif key.startswith("terrain."):
+                overrides[key[len("terrain.") :]] = _yaml(value)
+            elif key in _PARSERS:
+                fields[key] = parser(value)
             else:
-                policies.append(value)
-        elif key.startswith("terrain."):
-            overrides[key[len("terrain."):]] = _scalar(value)
-        elif key in ("out", "out_dir"):
-            out = value
-        elif key == "overwrite":
-            overwrite = _bool(key, value)
-        elif key in ("noise", "dr", "pushes", "video", "sweep"):
-            fields[key] = _bool(key, value)
-        elif key in ("episodes", "seed"):
-            fields[key] = _number(key, value, int)
-        elif key in ("seconds", "video_seconds", "warmup_s"):
-            fields[key] = _number(key, value)
-        elif key == "level":
-            fields[key] = value if value == "max" else _number(key, value, int)
-        elif key == "sweep_levels":
-            fields[key] = tuple(_number(key, v, int) for v in value.split(",") if v)
-        elif key == "commands":
-            fields[key] = _commands(value)
-        elif key in ("terrain", "tile"):
-            fields[key] = value
-        else:
-            raise EvalError(f"unknown key {key!r}; keys: {', '.join(_KEYS)}, terrain.FIELD")
-    all_policies = {**_policy_names(policies), **named}
-    if not all_policies:
+                raise EvalError(f"unknown key {key!r}; keys: {', '.join(_KEYS)}, terrain.FIELD")
+        except ValueError as err:
+            if isinstance(err, EvalError):
+                raise
+            raise EvalError(f"{key}={value!r}: expected {wants}") from None
+    if not policies:
         raise EvalError("no policy given; pass policy=PATH (repeat for a comparison)")
     settings = EvalSettings(terrain_overrides=tuple(overrides.items()), **fields).validate()
-    return all_policies, out, overwrite, settings
+    return _policy_names(policies), out, overwrite, settings
 
 
-def _enable_compile_cache() -> None:
+def enable_compile_cache() -> None:
     """Persistent XLA cache (the rollout compile is most of a short evaluation's time)."""
     import jax
 
@@ -547,7 +515,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         out = out or os.path.join("outputs", time.strftime("eval-%Y%m%d-%H%M%S"))
         for path in policies.values():  # fail on a bad file before any import of JAX
             deploy.Policy.load(path)
-        _enable_compile_cache()
+        enable_compile_cache()
         t0 = time.time()
         results = evaluate(policies, out, overwrite=overwrite, settings=settings)
     except (EvalError, deploy.PolicyFileError) as err:

@@ -81,18 +81,23 @@ def local_mesh(num_devices: int | None = None, num_envs: int | None = None) -> M
     local = jax.local_devices()
     wanted = num_devices or len(local)
     if wanted < 1 or wanted > len(local):
-        raise ValueError(f"num_devices={num_devices} but this process has {len(local)} "
-                         f"{local[0].platform} device(s)")
+        raise ValueError(
+            f"num_devices={num_devices} but this process has {len(local)} "
+            f"{local[0].platform} device(s)"
+        )
     if jax.process_count() > 1:
         if wanted != len(local):
-            raise ValueError(f"num_devices={num_devices}: a multi-process run uses all "
-                             f"{len(local)} local devices of every process")
+            raise ValueError(
+                f"num_devices={num_devices}: a multi-process run uses all "
+                f"{len(local)} local devices of every process"
+            )
         devices = jax.devices()
     else:
         devices = local[:wanted]
     if num_envs is not None and num_envs % len(devices):
-        raise ValueError(f"num_envs={num_envs} is not divisible by the {len(devices)} devices; "
-                         "set num_devices")
+        raise ValueError(
+            f"num_envs={num_envs} is not divisible by the {len(devices)} devices; set num_devices"
+        )
     return Mesh(np.array(devices), (AXIS,))
 
 
@@ -100,7 +105,9 @@ def state_specs(env_axis: int = 0) -> TrainState:
     """A TrainState-shaped prefix tree of PartitionSpecs: per-env fields split along
     `env_axis` (1 for vmapped seeds), everything else replicated."""
     split = P(*([None] * env_axis), AXIS)
-    fields = {name: split if name in _ENV_FIELDS else P() for name in TrainState.__dataclass_fields__}
+    fields = {
+        name: split if name in _ENV_FIELDS else P() for name in TrainState.__dataclass_fields__
+    }
     return TrainState(**fields)
 
 

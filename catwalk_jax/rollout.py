@@ -18,7 +18,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import typing
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -27,12 +27,17 @@ import numpy as np
 from catwalk_jax import deploy
 from catwalk_jax import env as env_lib
 from catwalk_jax import gait
+from catwalk_jax import model as go1
 from catwalk_jax import terrain as terrain_lib
 
 ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {
     "elu": jax.nn.elu, "relu": jax.nn.relu, "tanh": jnp.tanh, "swish": jax.nn.silu,
     "silu": jax.nn.silu,
 }  # fmt: skip
+
+
+RENDER_SHADOW_SIZE = 1024  # px; MuJoCo's default 4096 doubles the software-GL frame time
+SPAWN_FOOT_MARGIN = 0.3  # m from the trunk centre to beyond the feet (x +-0.19 m), for spawns
 
 
 @dataclasses.dataclass(frozen=True)
@@ -169,10 +174,15 @@ def make_rollout(activation: str, num_steps: int) -> Callable[..., Trace]:
 
     Cached per (activation, num_steps): policies and envs of equal shapes and static config
     share one compiled program (the env's static facts are part of the params' treedef).
-    Robots spawn facing +x (spawn yaw range 0) at the env's random xy offset.
+    Robots spawn facing +x, at a random xy offset (the env's, at most so much that the feet
+    stay on the tile's flat platform: training's offset can put a foot on the first stair).
     """
     def one_env(params, policy_params, key, column, level, command):
-        params = _fixed_command(params, command).replace(spawn_yaw=jnp.zeros(()))
+        # Spawn facing +x with all four feet on the tile's flat platform.
+        on_platform = max(0.0, params.terrain.platform_size / 2 - SPAWN_FOOT_MARGIN)
+        params = _fixed_command(params, command).replace(
+            spawn_yaw=jnp.zeros(()), spawn_xy=jnp.minimum(params.spawn_xy, on_platform)
+        )
         state = env_lib.reset(params, key, column=column, level=level)
 
         def body(state, _):
@@ -299,13 +309,17 @@ def group_stats(trace: Trace, groups: list, dt: float) -> dict[str, dict]:
 
 def sweep(
     env: env_lib.Env, policy: JaxPolicy, terrain_cfg: terrain_lib.TerrainConfig,
-    levels: list[int], num_steps: int, commands: np.ndarray, key: jax.Array,
+    levels: Sequence[int] | None, num_steps: int, commands: np.ndarray, key: jax.Array,
 ) -> list[dict]:
     """Success per (column type, level) of the env's map, len(commands) episodes each.
 
     Every (type, level) batch has the same shapes, so the sweep reuses one compiled rollout.
     Episode i runs commands[i] on the i-th column of that type (nearest the centre first).
+    levels: None for the easiest, middle and hardest level.
     """
+    if levels is None:
+        top = terrain_cfg.num_levels - 1
+        levels = sorted({int(round(x)) for x in np.linspace(0, top, 3)})
     diff = terrain_lib.difficulties(terrain_cfg)
     n, rows = len(commands), []
     for tile in dict.fromkeys(terrain_lib.column_names(terrain_cfg)):
@@ -316,7 +330,7 @@ def sweep(
             trace = run_episodes(env, policy, num_steps, sub, c, np.full(n, level), commands)
             stats = group_stats(trace, [0] * n, env.cfg.control_dt)["0"]
             param = terrain_lib.PARAMETER_OF.get(tile)
-            value = terrain_lib.defining_parameter(terrain_cfg, tile, diff[level]) if param else None
+            value = param and terrain_lib.defining_parameter(terrain_cfg, tile, diff[level])
             rows.append({
                 "type": tile, "level": int(level), "difficulty": float(diff[level]),
                 "parameter": param, "value": None if value is None else float(value), **stats,
@@ -332,3 +346,24 @@ def subset(record: gait.GaitRecord, episodes: list[int]) -> gait.GaitRecord:
               for f in dataclasses.fields(record) if f.name not in ("mass", "dt")}  # fmt: skip
     mass = np.broadcast_to(np.asarray(record.mass), (record.shape[1],))[idx]
     return record.replace(mass=mass, **fields)
+
+
+def render_model(env, base_xy: np.ndarray, margin: float = 3.0):
+    """A MjModel whose heightfield is only the patch of the map around `base_xy` [T, 2]
+    (+ margin), and a smaller shadow map: in software GL a full map of 1M cells takes about
+    1.5 s a frame, a patch with the default 4096 shadow map 0.16 s, with 1024 px 0.08 s."""
+    spec, heights = env.hfield, np.asarray(env.terrain.heights)
+    lo = np.floor((base_xy.min(0) - margin - (spec.origin_x, spec.origin_y)) / spec.cell_size)
+    hi = np.ceil((base_xy.max(0) + margin - (spec.origin_x, spec.origin_y)) / spec.cell_size)
+    (ix0, iy0), (ix1, iy1) = np.maximum(lo, 0).astype(int), hi.astype(int) + 1
+    ix1, iy1 = min(ix1, spec.ncol), min(iy1, spec.nrow)
+    if ix1 - ix0 < 2 or iy1 - iy0 < 2:
+        return env.mj_model
+    patch = dataclasses.replace(
+        spec, nrow=iy1 - iy0, ncol=ix1 - ix0, origin_x=spec.origin_x + ix0 * spec.cell_size,
+        origin_y=spec.origin_y + iy0 * spec.cell_size,
+    )  # fmt: skip
+    model = go1.build_mj_model(patch)
+    go1.set_heights_mj(model, patch, heights[iy0:iy1, ix0:ix1])
+    model.vis.quality.shadowsize = RENDER_SHADOW_SIZE
+    return model

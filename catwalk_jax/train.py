@@ -210,7 +210,31 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
     _export(trainer, state, out_dir)
     with open(os.path.join(out_dir, "summary.json"), "w") as f:
         json.dump(summary, f, indent=1)
+    if cfg.evaluate:
+        _evaluate(cfg, out_dir)
     return summary
+
+
+def _evaluate(cfg: config_lib.TrainConfig, out_dir: str) -> None:
+    """Gait evaluation of the new policy (and the shipped ones) on flat ground."""
+    from catwalk_jax import evaluate
+
+    policies = {cfg.experiment: os.path.join(out_dir, "policy.npz")}
+    if cfg.eval_shipped:
+        policies.update(shipped_policies())
+    print(f"evaluating {', '.join(policies)} on flat ground ...", flush=True)
+    evaluate.evaluate(policies, os.path.join(out_dir, "eval"), terrain="flat",
+                      episodes=cfg.eval_episodes, seconds=cfg.eval_seconds)
+    print(f"gait report: {os.path.join(out_dir, 'eval', 'report.md')}", flush=True)
+
+
+def shipped_policies() -> dict[str, str]:
+    """{name: path} of the trained policies that ship with the package."""
+    folder = os.path.join(os.path.dirname(__file__), "policies")
+    if not os.path.isdir(folder):
+        return {}
+    return {name[:-4]: os.path.join(folder, name) for name in sorted(os.listdir(folder))
+            if name.endswith(".npz")}
 
 
 def _mesh(num_devices: int, num_envs: int):

@@ -185,3 +185,38 @@ def test_api_record_shapes_and_alive_mask_stops_at_the_fall(policies):
         assert fell[:, n].sum() == 1 and 0 < end < STEPS
         assert alive[:end, n].all() and not alive[end:, n].any()
     assert results.metrics["policies"]["fall"]["scalars"]["success_rate"] == 0.0
+
+
+def test_render_patch_has_the_maps_ground(tmp_path):
+    """The video's cropped heightfield is the physics map's surface, where it covers it."""
+    import types
+
+    import mujoco
+
+    from catwalk_jax import model as go1
+    from catwalk_jax import terrain
+
+    cfg = terrain.preset("blind_rough", tile_size=2.0, platform_size=0.5, cell_size=0.1,
+                         num_levels=2, num_cols=2, border=1.0)  # fmt: skip
+    tmap = terrain.make_terrain(cfg, jax.random.PRNGKey(3))
+    spec = terrain.hfield_spec(cfg)
+    full = go1.build_mj_model(spec)
+    go1.set_heights_mj(full, spec, np.asarray(tmap.heights))
+    env = types.SimpleNamespace(hfield=spec, terrain=tmap, mj_model=full)
+    path = np.array([[-0.6, -0.4], [0.3, 0.5]])
+    patch = rollout.render_model(env, path, margin=0.5)
+    assert patch.hfield_nrow[0] < spec.nrow and patch.hfield_ncol[0] < spec.ncol
+
+    def ground(model, xy):
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        geomid = np.zeros(1, np.int32)
+        dist = mujoco.mj_ray(model, data, np.array([*xy, 3.0]), np.array([0.0, 0.0, -1.0]),
+                             None, 1, -1, geomid)  # fmt: skip
+        return 3.0 - dist
+
+    xy = np.random.default_rng(0).uniform(path.min(0) - 0.4, path.max(0) + 0.4, (20, 2))
+    got = [ground(patch, p) for p in xy]
+    want = [ground(full, p) for p in xy]
+    np.testing.assert_allclose(got, want, atol=1e-4)
+    assert np.ptp(want) > 0.02  # rough ground, so a shifted patch would not match
