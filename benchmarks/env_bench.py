@@ -24,7 +24,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-from mujoco import mjx
+from catwalk_jax._mjx import mjx
 
 from catwalk_jax import env as go1_env
 from catwalk_jax import sensing

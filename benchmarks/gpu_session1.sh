@@ -5,7 +5,7 @@ python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upg
 export XLA_PYTHON_CLIENT_MEM_FRACTION=0.85 JAX_DEFAULT_MATMUL_PRECISION=highest
 LOG=$OUT/log.txt
 { nvidia-smi -L; python3 -c "import jax, mujoco; print(jax.__version__, mujoco.__version__, jax.devices())"; } 2>&1 | grep -v warp | tee $LOG
-timeout 100 python3 benchmarks/env_bench.py --batch-sizes 4096 16384 --terrain blind_rough --full-terrain --steps 50 --breakdown-batch 4096 --breakdown-terrain blind_rough 2>&1 | grep -v warp | tee $OUT/env_bench.txt
+timeout 75 python3 benchmarks/env_bench.py --batch-sizes 4096 16384 --terrain blind_rough --full-terrain --steps 50 --breakdown-batch 0 2>&1 | grep -v warp | tee $OUT/env_bench.txt
 run() {  # name experiment minutes timeout extra...
   local name=$1 exp=$2 minutes=$3 limit=$4; shift 4
   timeout $limit python3 -m catwalk_jax.train experiment=$exp time_limit_min=$minutes iterations=100000 out_dir=/tmp/run_$name progress=false "$@" 2>&1 | grep -v warp | tee -a $LOG

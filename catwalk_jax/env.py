@@ -22,7 +22,9 @@ Observations (plain SI units, no obs scales: PPO's empirical normalizer handles 
                With `privileged_extras`: + foot contact 4 | foot clearance 4 | domain
                randomization 19 (friction, added mass, CoM 3, motor strength 12, Kp, Kd scale)
                -> 262.
-  depth: a [0]-sized placeholder (blind).
+  depth: a [0]-sized placeholder when blind; with `EnvConfig.depth` the front camera's
+         [H, W] z-depth image in m (depth.py: updated every `update_every` steps, observed
+         `latency_steps` late; `final_obs.depth` is the same image, the critic never reads it).
 
 Rewards: see rewards.py; reward = sum_i w_i r_i dt with Table I's weights (legged_gym
 convention), every weighted term logged as metrics["reward/<name>"].
@@ -53,8 +55,9 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
+from catwalk_jax._mjx import mjx
 
+from catwalk_jax import depth as depth_lib
 from catwalk_jax import model as go1
 from catwalk_jax import randomization as dr_lib
 from catwalk_jax import rewards as rw
@@ -225,7 +228,7 @@ def reset(
     if level is None:
         top = jnp.minimum(params.max_init_level, st.num_levels - 1)
         level = jax.random.randint(key_level, (), 0, top + 1)
-    return _new_episode(params, key, level, column, forward=True)
+    return _with_depth(params, _new_episode(params, key, level, column, forward=True))
 
 
 def reset_batch(params: EnvParams, key: jax.Array, num_envs: int) -> EnvState:
@@ -400,8 +403,29 @@ def step(params: EnvParams, state: EnvState, action: jax.Array) -> EnvState:
         truncated=truncated,
         metrics=metrics,
         signals=signals,
+        camera=state.camera,  # replaced by _with_depth (None when blind)
     )
-    return _select(terminated | truncated, fresh, stepped)
+    return _with_depth(params, _select(terminated | truncated, fresh, stepped))
+
+
+def _with_depth(params: EnvParams, state: EnvState) -> EnvState:
+    """The depth camera's next frame into `camera` and `obs.depth` (depth.py); blind: as is.
+
+    One march per step, at the pose after any auto-reset (a new episode's frame fills the
+    camera's delay line).
+    """
+    cfg = params.static.cfg.depth
+    if cfg is None:
+        return state
+    key, key_depth = jax.random.split(state.key)
+    camera = depth_lib.step_camera(
+        cfg, params.terrain, state.camera, state.data.qpos, state.step_count, key_depth
+    )
+    image = camera.observed
+    return state.replace(
+        camera=camera, key=key, obs=state.obs.replace(depth=image),
+        final_obs=state.final_obs.replace(depth=image),
+    )  # fmt: skip
 
 
 # ---------------------------------------------------------------------------------------------

@@ -9,15 +9,17 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import jax
 from flax import struct
-from mujoco import mjx
+from catwalk_jax._mjx import mjx
 
 from catwalk_jax import model as go1
 from catwalk_jax import randomization as dr_lib
 from catwalk_jax import rewards as rw
 from catwalk_jax import terrain as terrain_lib
+from catwalk_jax.depth import DepthConfig
 from catwalk_jax.sensing import Signals
 from catwalk_jax.types import Observation
 
@@ -77,7 +79,7 @@ class EnvConfig:
     randomization: dr_lib.RandomizationConfig = dataclasses.field(
         default_factory=dr_lib.RandomizationConfig
     )
-    spawn_xy: float = 1.0  # half-width of the uniform xy offset around the tile origin, m
+    spawn_xy: float = 0.6  # half-width of the uniform xy offset; keeps the feet on the 2 m platform
     spawn_yaw: float = math.pi
     spawn_clearance: float = 0.02  # feet start this far above the highest ground below them
     init_base_vel: float = 0.0  # half-width of the uniform initial base velocity (6-dof)
@@ -94,6 +96,7 @@ class EnvConfig:
     bounds_margin: float = 1.0  # truncate this close to the field's edge (<= border / 2), m
     autoreset_forward: bool = False
     unroll_substeps: bool = False  # unroll the substep loop (a GPU tuning knob)
+    depth: DepthConfig | None = None  # the front depth camera (depth.py); None: blind
 
     def evaluation(self) -> EnvConfig:
         """No noise, no randomization, no pushes (statically removed): the nominal robot."""
@@ -104,8 +107,9 @@ class EnvConfig:
             motor_strength_range=one, kp_scale_range=one, kd_scale_range=one, push_vel_xy=0.0,
         )  # fmt: skip
         return dataclasses.replace(
-            self, noise=dataclasses.replace(self.noise, level=0.0), randomization=no_dr
-        )
+            self, noise=dataclasses.replace(self.noise, level=0.0), randomization=no_dr,
+            depth=None if self.depth is None else self.depth.evaluation(),
+        )  # fmt: skip
 
     def validate(self) -> EnvConfig:
         """Raises ValueError (one line) on values no env can be built from; returns self."""
@@ -131,6 +135,8 @@ class EnvConfig:
         for ok, message in checks:
             if not ok:
                 raise ValueError(f"env config: {message}")
+        if self.depth is not None:
+            self.depth.validate()
         return self
 
     @property
@@ -201,6 +207,8 @@ class EnvState:
       rand: this episode's DomainRand. key: PRNG key.
       metrics: per-step scalars: reward/<term>, terrain/level, terminate/*, truncate/*, push.
       signals: Signals of the last step.
+      camera: depth.CameraState of the depth camera (frames [latency + 1, H, W]); None when
+        blind, so the blind state has no extra leaves.
     """
 
     data: mjx.Data
@@ -224,3 +232,4 @@ class EnvState:
     key: jax.Array
     metrics: dict[str, jax.Array]
     signals: Signals
+    camera: Any = None

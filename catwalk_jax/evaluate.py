@@ -28,6 +28,7 @@ import os
 import pathlib
 import sys
 import time
+import warnings
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -383,15 +384,17 @@ def write_outputs(out, metrics, records, reports, traces, envs, settings) -> lis
     start = 2.0 if settings.seconds >= 4.0 else 0.0  # skip the start from standing
     scalars = {n: reports[n].scalars for n in records}
     footfall, trajectories = [], []
-    for n, rec in records.items():
-        footfall.append(plots.plot_footfall(rec, out / f"{n}_footfall.png", report=reports[n],
-                                            start_s=start))  # fmt: skip
-        trajectories.append(plots.plot_foot_trajectories(
-            rec, out / f"{n}_foot_trajectories.png", start_s=start))  # fmt: skip
     target = next(iter(envs.values())).cfg.base_height_target
-    shared = [plots.plot_base_height(records, out / "base_height.png", target=target),
-              plots.plot_symmetry(scalars, out / "symmetry.png"),
-              plots.plot_gait_shares(scalars, out / "gait_shares.png")]  # fmt: skip
+    with warnings.catch_warnings():  # NaN means of episodes that fell early are expected
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for n, rec in records.items():
+            footfall.append(plots.plot_footfall(rec, out / f"{n}_footfall.png",
+                                                report=reports[n], start_s=start))  # fmt: skip
+            trajectories.append(plots.plot_foot_trajectories(
+                rec, out / f"{n}_foot_trajectories.png", start_s=start))  # fmt: skip
+        shared = [plots.plot_base_height(records, out / "base_height.png", target=target),
+                  plots.plot_symmetry(scalars, out / "symmetry.png"),
+                  plots.plot_gait_shares(scalars, out / "gait_shares.png")]  # fmt: skip
     files = footfall + trajectories + shared
     md = lambda paths: [f"![{p.stem}]({p.name})" for p in paths]  # noqa: E731
     images = {

@@ -32,6 +32,10 @@ OBS_LAYOUT = (
 )
 
 
+class RecurrentExportError(NotImplementedError):
+    """The policy is recurrent (CNN + GRU, `PPOConfig.vision`): policy.npz holds MLPs only."""
+
+
 def _git_commit() -> str | None:
     try:
         out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
@@ -72,6 +76,9 @@ def export_policy(path: str, actor_params: Any, policy_stats: Any, env_cfg, ppo_
     Returns:
       the metadata dict written into the header.
     """
+    if getattr(ppo_cfg, "vision", None) is not None:
+        raise RecurrentExportError("export: recurrent vision policies (ppo.vision) cannot be "
+                                   "written as policy.npz yet; keep the checkpoint instead")
     actor_params = jax.device_get(actor_params)
     if ppo_cfg.std_mode not in ("log", "state_dependent"):
         raise ValueError(f"export: unknown std_mode {ppo_cfg.std_mode!r}")

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
+from catwalk_jax._mjx import mjx
 
 GO1_XML = "go1.xml"
 TERRAIN_GEOM = "terrain"

@@ -20,7 +20,9 @@ What differs from one device: each device permutes its own samples for the minib
 with `shuffle_minibatches` and more than one minibatch the minibatches differ (and so the
 results, statistically equivalent). With one minibatch, or `shuffle_minibatches=False` and
 `unroll_length % num_minibatches == 0`, the D-device run equals the 1-device run up to float
-summation order; on a 1-device mesh the sharded program is the plain one.
+summation order; on a 1-device mesh the sharded program computes the plain one (equal to the
+last bits XLA's fusion choices leave). Drawing the global noise costs B x A normals per step
+per device, negligible beside the env step.
 
 Usage:
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-from mujoco import mjx
+from catwalk_jax._mjx import mjx
 
 from catwalk_jax import model as go1
 

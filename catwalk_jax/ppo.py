@@ -20,6 +20,10 @@ Conventions:
   * The observation normalizer is updated after SGD, so the log-probs and values stored in the
     rollout stay exact for the ratio and for the KL the adaptive rule watches (brax does the
     same in its adaptive-KL mode). Its statistics still cover every observation seen.
+  * Recurrent actors (networks_vision, e.g. `PPOConfig.vision`): minibatches are whole env
+    sequences [T, B / M] (env indices permuted, time kept), the actor is re-unrolled over
+    each from its stored carry at t = 0, reset where an episode started (backpropagation
+    through the unroll), and the estimator's loss is added times `hyper.estimator_coef`.
   * Data parallel (`axis_name`, see parallel.py): inside `jax.shard_map` over a 1-D device
     mesh each device holds B / D envs; gradients, advantage and normalizer statistics, the KL
     and the metrics are averaged (or summed) over the axis, so every device keeps the same
@@ -39,6 +43,7 @@ import optax
 from flax import struct
 
 from catwalk_jax import networks as nets
+from catwalk_jax import networks_vision as nets_vision
 from catwalk_jax import normalization as norm
 from catwalk_jax.types import Observation, ResetFn, StepFn
 
@@ -80,6 +85,9 @@ class PPOConfig:
     """Permute the samples each epoch. False keeps time-major order, so with unroll_length
     divisible by num_minibatches minibatch m is time steps [m T/M, (m+1) T/M) of every env:
     the same minibatches on any device count (used by the data-parallel equality test)."""
+    vision: nets_vision.VisionNetConfig | None = None
+    """The recurrent CNN + GRU actor with an estimator (networks_vision.py); None: the MLP
+    actor. Its minibatches are whole env sequences, so num_envs % num_minibatches == 0."""
 
     @property
     def batch_size(self) -> int:
@@ -109,6 +117,12 @@ class PPOConfig:
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name}={getattr(self, name)!r} is not one of {allowed}")
+        if self.vision is not None:
+            self.vision.validate()
+            if self.num_envs % self.num_minibatches:
+                raise ValueError(f"recurrent minibatches are env sequences: num_envs="
+                                 f"{self.num_envs} is not divisible by num_minibatches="
+                                 f"{self.num_minibatches}")
         for name in ("init_std", "normalizer_eps", "normalizer_until"):
             value = getattr(self, name)
             if not (value is None and name == "normalizer_until") and not value > 0:
@@ -131,6 +145,8 @@ class PPOHyper:
     max_grad_norm: Any = 1.0
     min_lr: Any = 1e-5
     max_lr: Any = 1e-2
+    estimator_coef: Any = 0.0
+    """Weight of a recurrent actor's estimator MSE (0 trains no estimator)."""
 
     def validate(self) -> PPOHyper:
         """Range checks on concrete (host) values; raises ValueError naming the bad value."""
@@ -153,7 +169,11 @@ env_sizes = nets.env_sizes
 
 
 def make_networks(config: PPOConfig, sizes: EnvSizes) -> nets.ActorCritic:
-    """The feed-forward actor-critic that the config describes."""
+    """The actor-critic that the config describes (the vision one when `config.vision`)."""
+    if config.vision is not None:
+        return nets_vision.make_vision_actor_critic(
+            sizes, config.vision, config.critic_hidden_sizes, config.activation, config.init_std
+        )
     return nets.make_actor_critic(
         sizes, config.actor_hidden_sizes, config.critic_hidden_sizes, config.activation,
         config.init_std, config.std_mode,
@@ -283,11 +303,24 @@ def ppo_loss(
 ) -> tuple[jax.Array, Metrics]:
     """PPO loss on a flat minibatch: every field of `batch` has a leading [N] axis.
 
+    A recurrent actor's minibatch is [T, N] env sequences instead: the actor is re-unrolled
+    from the stored carry at t = 0, reset after every step that ended an episode, and its
+    estimator loss (if any) is added times `hyper.estimator_coef`.
+
     With `axis_name` the minibatch is this device's part of a global one; only the
     per-minibatch advantage standardization looks across devices (the caller averages the
     gradients and metrics)."""
     obs = _normalize_obs(config, normalizer, batch.obs)
-    _, (mean, std) = networks.actor.apply(params.actor, batch.carry, obs)
+    recurrent = nets_vision.is_recurrent(networks.actor)
+    if recurrent:
+        done = batch.terminated | batch.truncated
+        starts = jnp.concatenate([jnp.zeros_like(done[:1]), done[:-1]])
+        first = jax.tree.map(lambda c: c[0], batch.carry)
+        carries, (mean, std) = nets_vision.unroll(
+            networks.actor, params.actor, first, obs, starts
+        )
+    else:
+        _, (mean, std) = networks.actor.apply(params.actor, batch.carry, obs)
     value = networks.critic.apply(params.critic, obs)
 
     if config.normalize_advantage and config.advantage_per_minibatch:
@@ -314,6 +347,10 @@ def ppo_loss(
         "clip_fraction": jnp.mean((jnp.abs(ratio - 1.0) > hyper.clip_eps).astype(jnp.float32)),
         "action_std": jnp.mean(std),
     }
+    if recurrent and getattr(networks.actor, "aux_loss", None) is not None:
+        aux, aux_metrics = networks.actor.aux_loss(params.actor, carries, obs)
+        loss = loss + hyper.estimator_coef * aux
+        metrics.update(aux_metrics)
     return loss, metrics
 
 
@@ -366,6 +403,7 @@ def make_train_step(
     optimizer = optax.inject_hyperparams(optax.adam)(learning_rate=1e-3)
     v_reset, v_step = jax.vmap(reset_fn), jax.vmap(step_fn)
     num_envs, num_mb = config.num_envs, config.num_minibatches
+    recurrent = nets_vision.is_recurrent(actor)
 
     @jax.jit
     def init_jit(key: jax.Array, hyper: PPOHyper) -> TrainState:
@@ -489,6 +527,9 @@ def make_train_step(
         if batch_size % num_mb:
             raise ValueError(f"per-device batch {batch_size} is not divisible by "
                              f"num_minibatches={num_mb}")
+        if recurrent and num_local % num_mb:
+            raise ValueError(f"recurrent minibatches are env sequences: {num_local} envs per "
+                             f"device are not divisible by num_minibatches={num_mb}")
 
         # COLLECT ROLLOUT: [T, B] transitions with the current params and statistics.
         rolled, (traj, step_stats) = jax.lax.scan(
@@ -521,9 +562,27 @@ def make_train_step(
                 lambda c, mb: minibatch_step(state.normalizer, hyper, c, mb), carry, shuffled
             )
 
+        def sequence_epoch(carry, key_perm):
+            # Recurrent: minibatches of whole env sequences [T, B / M], env indices permuted.
+            if num_devices() > 1:
+                key_perm = jax.random.fold_in(key_perm, jax.lax.axis_index(axis_name))
+            data = (traj, advantages, returns)
+            if config.shuffle_minibatches:
+                perm = jax.random.permutation(key_perm, num_local)
+                data = jax.tree.map(lambda x: jnp.take(x, perm, axis=1), data)
+            data = jax.tree.map(
+                lambda x: jnp.moveaxis(
+                    x.reshape((x.shape[0], num_mb, num_local // num_mb) + x.shape[2:]), 1, 0),
+                data,
+            )  # [M, T, B / M, ...]
+            return jax.lax.scan(
+                lambda c, mb: minibatch_step(state.normalizer, hyper, c, mb), carry, data
+            )
+
         (params, opt_state), sgd_metrics = jax.lax.scan(
-            epoch, (state.params, state.opt_state), jax.random.split(key_sgd, config.num_epochs)
-        )
+            sequence_epoch if recurrent else epoch, (state.params, state.opt_state),
+            jax.random.split(key_sgd, config.num_epochs),
+        )  # fmt: skip
 
         # UPDATE NORMALIZER: after SGD, so the stored log-probs and values stayed exact.
         normalizer = norm.update_obs_normalizer(
@@ -586,6 +645,9 @@ def make_policy(
     actor = (networks or make_networks(config, sizes)).actor
 
     def policy_fn(params, normalizer, obs: Observation, key, deterministic: bool = False):
+        if nets_vision.is_recurrent(actor):
+            raise NotImplementedError("a recurrent policy needs its carry across steps: drive "
+                                      "actor.init_carry/apply (networks_vision.py) instead")
         params = params.actor if isinstance(params, ActorCriticParams) else params
         obs = _normalize_obs(config, normalizer, obs)
         return nets.act(actor, params, obs, key, deterministic)

@@ -22,7 +22,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 from flax import struct
-from mujoco import mjx
+from catwalk_jax._mjx import mjx
 
 
 @dataclasses.dataclass(frozen=True)

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
-from mujoco import mjx
+from catwalk_jax._mjx import mjx
 
 from catwalk_jax import model as go1
 from catwalk_jax import terrain as terrain_lib

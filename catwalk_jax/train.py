@@ -223,7 +223,7 @@ def _evaluate(cfg: config_lib.TrainConfig, out_dir: str) -> None:
     if cfg.eval_shipped:
         policies.update(shipped_policies())
     print(f"evaluating {', '.join(policies)} on flat ground ...", flush=True)
-    evaluate.evaluate(policies, os.path.join(out_dir, "eval"), terrain="flat",
+    evaluate.evaluate(policies, os.path.join(out_dir, "eval"), overwrite=True, terrain="flat",
                       episodes=cfg.eval_episodes, seconds=cfg.eval_seconds)
     print(f"gait report: {os.path.join(out_dir, 'eval', 'report.md')}", flush=True)
 
@@ -264,7 +264,10 @@ def _export(trainer: Trainer, state, out_dir: str) -> None:
         from catwalk_jax import export
     except ImportError:
         return
-    export.export_from_train_state(trainer, state, os.path.join(out_dir, "policy.npz"))
+    try:
+        export.export_from_train_state(trainer, state, os.path.join(out_dir, "policy.npz"))
+    except export.RecurrentExportError as err:
+        print(f"note: no policy.npz: {err}", flush=True)
 
 
 def _split_args(argv: list[str]) -> tuple[bool, list[str]]:
@@ -307,6 +310,9 @@ def _plan(overrides: list[str]) -> tuple[config_lib.Resolved, Any, str, bool]:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    from catwalk_jax.evaluate import enable_compile_cache
+
+    enable_compile_cache()  # a second run of the same config skips most of the XLA compile
     try:
         parallel.initialize_distributed()  # before any other JAX call (multi-host runs)
         multirun, overrides = _split_args(argv)
