@@ -11,11 +11,12 @@ vertex grid, cells split along the (ix, iy)-(ix+1, iy+1) diagonal):
   2. refine: `refine_steps` bisections of the bracket, then one secant step in it. Along a
      ray the surface is piecewise linear, so the secant is exact once the bracket lies in one
      triangle, and the error is at most spacing / 2^refine_steps otherwise (48 steps and 4
-     bisections: < 5 mm; measured against `mujoco.mj_ray`: < 2.5 mm, tests/test_vision.py).
+     bisections: < 5 mm; measured against `mujoco.mj_ray`: 2 mm, tests/test_vision.py).
 
 A hit whose ray re-emerges from the surface within one march step (it grazes a stair nose
 or a ridge's tip) can be missed, and the ray then reads the surface behind it: about 2 % of
-the hits on stairs and rough tiles at 48 steps. More `march_steps` shrink that share.
+the hits on stairs and rough tiles are such grazes at 48 steps, and under 1 % of the rays end
+up more than 1 cm off. More `march_steps` shrink that share.
 
 Image convention: [H, W] float32 **z-depth** (distance along the optical axis, what a stereo
 or structured-light depth camera reports, not the distance along the ray), row 0 at the top
@@ -28,15 +29,15 @@ frame, looking along trunk +x), pitched down by `pitch` degrees about the trunk'
 pose comes from qpos (the free joint's pose is the trunk frame), so it is never a substep
 stale. Only the terrain is seen: the robot's own body (its front feet may enter the lower
 corners of the view) is not rendered (self-occlusion would need analytic rays for its
-primitive geoms; the policy learns nothing from it).
+primitive geoms; terrain perception does not need it).
 
 Sensor model (`step_camera`, used by env.py): a new frame every `update_every` control steps
 (sample-and-hold in between), each frame with Gaussian noise (`noise_std`, m) and pixel
 dropout (`dropout_prob`; a dropped pixel reads max_range, a lost return), observed
 `latency_steps` control steps late through a shift register of frames. A new episode fills
-the register with its first frame. Under `vmap` the per-env `lax.cond` lowers to a select, so
-the march runs every control step whatever `update_every` is: `update_every` models the
-camera's rate, it does not save compute in batched training.
+the register with its first frame. The march runs every control step (envs reach their
+update steps at different times, and a per-env branch under vmap computes both sides), so
+`update_every` models the camera's rate; it does not save compute.
 """
 
 from __future__ import annotations
@@ -272,7 +273,9 @@ def step_camera(cfg: DepthConfig, terrain, camera: CameraState | None, qpos, ste
     if camera is None:
         return init_camera(cfg, terrain, qpos, key)
     due = step_count % cfg.update_every == 0
-    latest = jax.lax.cond(due, lambda: capture(cfg, terrain, qpos, key), lambda: camera.frames[-1])
+    # A select, not lax.cond: under vmap a cond runs both branches anyway, and its batched
+    # form of the march's loops measured 3x slower than this on CPU.
+    latest = jnp.where(due, capture(cfg, terrain, qpos, key), camera.frames[-1])
     shifted = jnp.concatenate([camera.frames[1:], latest[None]])
     fill = jnp.broadcast_to(latest, shifted.shape)
     return CameraState(frames=jnp.where(step_count == 0, fill, shifted))

@@ -115,7 +115,9 @@ class VisionActor(nn.Module):
             "log_std", nn.initializers.constant(math.log(self.init_std)), (self.action_size,)
         )
         size = cfg.estimate_size
-        self.estimator = nets.MLP(cfg.estimator_hidden_sizes, size, self.activation) if size else None
+        self.estimator = (
+            nets.MLP(cfg.estimator_hidden_sizes, size, self.activation) if size else None
+        )
 
     def __call__(self, h, policy, depth):
         x = policy if self.encoder is None else jnp.concatenate([policy, self.encoder(depth)], -1)
