@@ -12,6 +12,6 @@ run() {  # name experiment minutes timeout extra...
   for f in metrics.jsonl policy.npz; do cp /tmp/run_$name/$f $OUT/${name}_$f 2>/dev/null; done
   cat /tmp/run_$name/summary.json >> $LOG 2>/dev/null
 }
-run rough blind_rough 3.0 220
+run rough blind_rough 2.0 150
 
-timeout 40 python3 benchmarks/env_bench.py --batch-sizes 4096 --terrain blind_rough --full-terrain --steps 50 --breakdown-batch 0 2>&1 | tee $OUT/env_bench.txt
+timeout 30 python3 benchmarks/env_bench.py --batch-sizes 4096 --terrain blind_rough --full-terrain --steps 50 --breakdown-batch 0 2>&1 | tee $OUT/env_bench.txt

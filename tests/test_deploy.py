@@ -81,10 +81,21 @@ def test_numpy_inference_matches_jax_actor(tmp_path, activation, std_mode, norma
     assert np.allclose(policy.act(obs[3]), got[3], atol=1e-12)  # unbatched call
 
 
-@pytest.mark.skip(reason="no recurrent actor exists yet (GRU/depth actor: the vision issue); "
-                  "export/deploy/play are feed-forward only")  # fmt: skip
-def test_recurrent_policy_roundtrip():
-    raise AssertionError("write with the first recurrent actor")
+def test_recurrent_policy_export_is_refused_clearly(tmp_path):
+    """The CNN+GRU vision actor has no policy.npz form yet: export must say so, not write."""
+    import dataclasses
+
+    from catwalk_jax import config as config_lib
+    from catwalk_jax import export
+
+    resolved = config_lib.resolve(config_lib.compose(["experiment=vision_rough"]))
+    assert resolved.ppo.vision is not None
+    path = tmp_path / "policy.npz"
+    with pytest.raises(export.RecurrentExportError, match="recurrent"):
+        export.export_policy(str(path), {}, None, resolved.env, resolved.ppo)
+    assert not path.exists()
+    blind = dataclasses.replace(resolved.ppo, vision=None)
+    assert blind.vision is None  # the same config without vision is the exportable MLP actor
 
 
 def test_metadata_roundtrips_every_field(tmp_path):
