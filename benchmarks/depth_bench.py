@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import time
 
 import jax
 import jax.numpy as jnp
@@ -28,19 +27,10 @@ from catwalk_jax import depth as depth_lib
 from catwalk_jax import env as go1_env
 from catwalk_jax import model as go1
 from catwalk_jax import terrain as terrain_lib
+from catwalk_jax.benchtools import timed
 
 
-def _timed(fn, *args, repeats: int = 5) -> tuple[float, float]:
-    """(compile s, best run s of `repeats`) of jit(fn)(*args)."""
-    t0 = time.perf_counter()
-    compiled = jax.jit(fn).lower(*args).compile()
-    compile_s = time.perf_counter() - t0
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(compiled(*args))
-        times.append(time.perf_counter() - t0)
-    return compile_s, float(np.min(times))
+
 
 
 def _poses(terrain, batch: int, key) -> jax.Array:
@@ -62,7 +52,7 @@ def bench_march(cfg: depth_lib.DepthConfig, terrain, batch_sizes) -> list[dict]:
     for batch in batch_sizes:
         qpos = _poses(terrain, batch, jax.random.key(batch))
         render = lambda q, k: depth_lib.render_batch(cfg, terrain, q, k)  # noqa: E731
-        compile_s, run_s = _timed(render, qpos, jax.random.key(0))
+        compile_s, run_s = timed(render, qpos, jax.random.key(0))
         rays = batch * cfg.width * cfg.height
         rows.append({"what": "ray-march", "batch": batch, "rays": rays,
                      "compile_s": round(compile_s, 2), "run_ms": round(1e3 * run_s, 2),
@@ -92,7 +82,7 @@ def bench_env(cfg: depth_lib.DepthConfig, terrain_cfg, terrain, batch_sizes, ste
         reset = jax.jit(jax.vmap(go1_env.reset, in_axes=(None, 0)))
         for batch in batch_sizes:
             state = reset(env.params, jax.random.split(jax.random.key(1), batch))
-            compile_s, run_s = _timed(_env_rollout(steps), env.params, state)
+            compile_s, run_s = timed(_env_rollout(steps), env.params, state)
             sps = batch * steps / run_s
             rows.append({"what": f"env {name}", "batch": batch, "steps": steps,
                          "compile_s": round(compile_s, 2), "run_s": round(run_s, 3),

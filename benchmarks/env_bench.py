@@ -19,7 +19,6 @@ that the CPU run stays short; --full-terrain uses the preset as is.
 from __future__ import annotations
 
 import argparse
-import time
 
 import jax
 import jax.numpy as jnp
@@ -29,20 +28,10 @@ from catwalk_jax._mjx import mjx
 from catwalk_jax import env as go1_env
 from catwalk_jax import sensing
 from catwalk_jax import terrain as terrain_lib
+from catwalk_jax.benchtools import timed
 
 
-def _timed(fn, *args, repeats: int = 5) -> tuple[float, float]:
-    """(compile s, best run s of `repeats`) of jit(fn)(*args); the best run is the least
-    disturbed by other load on a shared machine."""
-    t0 = time.perf_counter()
-    compiled = jax.jit(fn).lower(*args).compile()
-    compile_s = time.perf_counter() - t0
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(compiled(*args))
-        times.append(time.perf_counter() - t0)
-    return compile_s, float(np.min(times))
+
 
 
 _RESET_ONE = jax.jit(go1_env.reset)  # compiled once per env, not once per batch size
@@ -163,7 +152,7 @@ def main() -> None:
         )
         for batch in args.batch_sizes:
             state = _initial(env, batch)
-            c, r = _timed(env_rollout(args.steps), env.params, state, key)
+            c, r = timed(env_rollout(args.steps), env.params, state, key)
             print(
                 f"  batch {batch:>6}: compile {c:6.1f} s | {batch * args.steps / r:>11,.0f} "
                 f"env steps/s ({1e3 * r / args.steps:.2f} ms per step)"
@@ -182,7 +171,7 @@ def main() -> None:
             ("reset path (mjx.forward)", reset_rollout(n, True)),
         ]
         for name, fn in parts:
-            c, r = _timed(fn, env.params, state, key)
+            c, r = timed(fn, env.params, state, key)
             print(f"  {name:<26} {1e3 * r / n:8.3f} ms   (compile {c:5.1f} s)")
 
 
