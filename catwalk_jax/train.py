@@ -251,7 +251,7 @@ def _summary(resolved, state, metrics, wall_s, compile_s, steady_steps, steady_s
         "iterations": iteration,
         "env_steps": iteration * resolved.ppo.batch_size * resolved.train.num_seeds,
         "wall_s": round(wall_s, 2),
-        "first_chunk_s (compile + run)": round(compile_s, 2),
+        "first_chunk_s": round(compile_s, 2),  # compile + the first chunk's run
         "steady_env_steps_per_s": round(steady_steps / steady_s, 1) if steady_s else None,
         "device": jax.devices()[0].device_kind,
         "final_metrics": {k: v for k, v in metrics.items() if math.isfinite(v)},
