@@ -59,6 +59,7 @@ from catwalk_jax._mjx import mjx
 
 from catwalk_jax import depth as depth_lib
 from catwalk_jax import model as go1
+from catwalk_jax import physics
 from catwalk_jax import randomization as dr_lib
 from catwalk_jax import rewards as rw
 from catwalk_jax import sensing
@@ -254,8 +255,7 @@ def _physics(params: EnvParams, model: mjx.Model, data: mjx.Data, action, rand):
     def substep(_, carry):
         data, power, _ = carry
         q, qd = data.qpos[7:19], data.qvel[6:18]
-        tau = rand.motor_strength * (kp * (target - q) - kd * qd)
-        tau = jnp.clip(tau, -params.torque_limits, params.torque_limits)
+        tau = physics.pd_torques(q, qd, target, kp, kd, params.torque_limits, rand.motor_strength)
         data = mjx.step(model, data.replace(ctrl=tau))
         return data, power + jnp.abs(tau * qd), tau
 

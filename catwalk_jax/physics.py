@@ -14,9 +14,9 @@ from catwalk_jax._mjx import mjx
 from catwalk_jax import model as go1
 
 
-def pd_torques(q, qd, q_target, kp, kd, torque_limits):
-    """PD law with Go1's torque limits. All arrays [12] (or broadcastable)."""
-    return jnp.clip(kp * (q_target - q) - kd * qd, -torque_limits, torque_limits)
+def pd_torques(q, qd, q_target, kp, kd, torque_limits, strength=1.0):
+    """PD law, scaled by motor `strength`, clipped to Go1's torque limits. Arrays [12]."""
+    return jnp.clip(strength * (kp * (q_target - q) - kd * qd), -torque_limits, torque_limits)
 
 
 def home_data(mj_model, mjx_model: mjx.Model, z_offset: float = 0.0) -> mjx.Data:
