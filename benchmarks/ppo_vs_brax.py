@@ -24,7 +24,6 @@ is env steps per second of training wall time, compile and evaluation excluded (
 from __future__ import annotations
 
 import argparse
-import functools
 import os
 import time
 
@@ -34,82 +33,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-
-def _install_device_put_replicated_shim() -> None:
-    """brax 0.14.2 calls jax.device_put_replicated, which current JAX removed."""
-    if hasattr(jax, "device_put_replicated"):
-        return
-
-    def device_put_replicated(x, devices):
-        mesh = jax.sharding.Mesh(np.array(devices), ("i",))
-        sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("i"))
-        stack = lambda a: jnp.stack([jnp.asarray(a)] * len(devices))
-        return jax.tree.map(lambda a: jax.device_put(stack(a), sharding), x)
-
-    jax.device_put_replicated = device_put_replicated
-
-
-_install_device_put_replicated_shim()
-
-import flax.linen as nn
-from brax.envs.base import Env as BraxEnv
-from brax.envs.base import State as BraxState
-from brax.training.agents.ppo import networks as brax_networks
-from brax.training.agents.ppo import train as brax_ppo
-
+from catwalk_jax import brax_compat
 from catwalk_jax import control_tasks as ct
 from catwalk_jax import ppo
-
-
-class TaskAsBraxEnv(BraxEnv):
-    """A batched brax view of a control task (use with ppo.train(..., wrap_env=False))."""
-
-    def __init__(self, task: ct.Task):
-        self._task = task
-        self._sizes = ppo.env_sizes(task.reset, task.action_size)
-
-    @staticmethod
-    def _obs(obs):
-        return {"state": obs.policy, "privileged_state": obs.critic}
-
-    def reset(self, rng: jax.Array) -> BraxState:
-        inner = jax.vmap(self._task.reset)(rng)
-        zeros = jnp.zeros(rng.shape[:-1])
-        info = {
-            "truncation": zeros,
-            "episode_done": zeros,
-            "steps": zeros,
-            "episode_metrics": {"sum_reward": zeros, "length": zeros},
-        }
-        return BraxState(inner, self._obs(inner.obs), zeros, zeros, dict(inner.metrics), info)
-
-    def step(self, state: BraxState, action: jax.Array) -> BraxState:
-        inner = jax.vmap(self._task.step)(state.pipeline_state, action)
-        done = (inner.terminated | inner.truncated).astype(jnp.float32)
-        prev = state.info["episode_metrics"]
-        keep = 1.0 - state.info["episode_done"]
-        info = {
-            "truncation": inner.truncated.astype(jnp.float32),
-            "episode_done": done,
-            "steps": inner.time.astype(jnp.float32),
-            "episode_metrics": {
-                "sum_reward": prev["sum_reward"] * keep + inner.reward,
-                "length": prev["length"] * keep + 1.0,
-            },
-        }
-        return BraxState(inner, self._obs(inner.obs), inner.reward, done, dict(inner.metrics), info)
-
-    @property
-    def observation_size(self):
-        return {"state": (self._sizes.policy,), "privileged_state": (self._sizes.critic,)}
-
-    @property
-    def action_size(self) -> int:
-        return self._task.action_size
-
-    @property
-    def backend(self) -> str:
-        return "jax"
 
 
 def make_evaluator(task: ct.Task, num_episodes: int = 256, seed: int = 123):
@@ -163,64 +89,26 @@ def run_ours(task, args, evaluate):
 
 
 def run_brax(task, args, evaluate):
-    env = TaskAsBraxEnv(task)
-    network_factory = functools.partial(
-        brax_networks.make_ppo_networks,
-        policy_hidden_layer_sizes=args.hidden,
-        value_hidden_layer_sizes=args.hidden,
-        activation=nn.elu,
-        distribution_type="normal",
-        noise_std_type="log",
-        init_noise_std=1.0,
-        policy_obs_key="state",
-        value_obs_key="privileged_state",
-    )
-    to_brax_obs = TaskAsBraxEnv._obs
-    curve, sps = [], []
+    curve = []
 
     def policy_params_fn(step, make_policy, params):
         act = make_policy(params, deterministic=True)
-        ret = jax.jit(lambda: evaluate(lambda obs: act(to_brax_obs(obs), None)[0]))()
+        ret = jax.jit(lambda: evaluate(lambda obs: act(brax_compat.to_brax_obs(obs), None)[0]))()
         curve.append((int(step), float(ret)))
 
-    def progress_fn(step, metrics):
-        if "training/sps" in metrics:
-            sps.append(float(metrics["training/sps"]))
-
-    batch = args.num_envs * args.unroll_length
-    t0 = time.perf_counter()
-    brax_ppo.train(
-        environment=env,
-        wrap_env=False,
-        episode_length=task.episode_length,
-        num_timesteps=args.chunks * args.steps_per_chunk * batch,
-        num_evals=args.chunks + 1,
-        run_evals=False,
+    config = ppo.PPOConfig(
         num_envs=args.num_envs,
         unroll_length=args.unroll_length,
-        batch_size=args.num_envs // args.num_minibatches,
         num_minibatches=args.num_minibatches,
-        num_updates_per_batch=args.num_epochs,
-        learning_rate=1e-3,
-        learning_rate_schedule="ADAPTIVE_KL",
-        desired_kl=0.01,
-        entropy_cost=0.01,
-        discounting=0.99,
-        gae_lambda=0.95,
-        clipping_epsilon=0.2,
-        clipping_epsilon_value=0.2,
-        vf_loss_coefficient=2.0,  # brax halves it: 1.0 as ours
-        max_grad_norm=1.0,
-        normalize_observations=True,
-        normalize_advantage=True,
-        network_factory=network_factory,
-        seed=args.seed,
-        policy_params_fn=policy_params_fn,
-        progress_fn=progress_fn,
+        num_epochs=args.num_epochs,
+        actor_hidden_sizes=args.hidden,
+        critic_hidden_sizes=args.hidden,
     )
-    total_s = time.perf_counter() - t0
-    # The first training epoch includes compilation: drop it.
-    return curve, sps[1:] if len(sps) > 1 else sps, total_s
+    out = brax_compat.train_brax_ppo(
+        task.reset, task.step, task.action_size, config, args.steps_per_chunk, args.chunks,
+        episode_length=task.episode_length, seed=args.seed, policy_params_fn=policy_params_fn,
+    )  # fmt: skip
+    return curve, out["sps"], out["total_s"]
 
 
 def main():

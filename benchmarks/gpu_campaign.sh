@@ -1,0 +1,62 @@
+#!/usr/bin/env bash
+# One GPU lease, one campaign: train the four blind policies, benchmark, all in the background
+# so that a training run may outlast one device call (10 min). Everything lands in /tmp/campaign.
+#
+#   bash benchmarks/gpu_campaign.sh start    # copy the tree, launch the jobs detached (setsid)
+#   bash benchmarks/gpu_collect.sh SECONDS   # wait (at most SECONDS) and pack results into $OUT
+#
+# Order = priority (a lease may end early): blind_rough alone (its throughput is the headline
+# figure), the benchmark alone, then the three other policies side by side on the one GPU
+# (they share it, so their steps/s are not throughput figures), then the vision benchmark.
+# Expects PYTHONPATH to hold the carried wheels (see ../shared/device/wheels.sh).
+set -u
+C=/tmp/campaign
+if [ "${1:-}" = start ]; then
+  mkdir -p $C && rm -rf $C/src && mkdir $C/src
+  cp -r catwalk_jax experiments benchmarks pyproject.toml $C/src/
+  git rev-parse HEAD > $C/commit.txt 2>/dev/null || true
+  git status --short > $C/git_status.txt 2>/dev/null || true
+  setsid nohup bash $C/src/benchmarks/gpu_campaign.sh run > $C/driver.log 2>&1 < /dev/null &
+  sleep 2; echo "campaign started (pid $!)"; exit 0
+fi
+
+cd $C/src
+export PYTHONPATH=/tmp/site:$C/src PYTHONUNBUFFERED=1 JAX_DEFAULT_MATMUL_PRECISION=highest
+export JAX_COMPILATION_CACHE_DIR=$C/jax_cache
+LOG=$C/log.txt
+note() { echo "[$(date +%T)] $*" | tee -a $LOG; }
+train() {  # name minutes mem_fraction overrides...
+  local name=$1 minutes=$2 frac=$3; shift 3
+  note "train $name: $*"
+  XLA_PYTHON_CLIENT_MEM_FRACTION=$frac timeout $(( ${minutes%.*} * 60 + 240 )) \
+    python3 -m catwalk_jax.train experiment=$name time_limit_min=$minutes iterations=100000 \
+    checkpoint_every=0 evaluate=false progress=false tensorboard=false \
+    out_dir=$C/runs/$name "$@" > $C/train_$name.log 2>&1
+  note "train $name exit $? ; $(tail -n 1 $C/train_$name.log)"
+}
+
+{ nvidia-smi -L; nvidia-smi --query-gpu=name,memory.total,clocks.max.sm,power.limit --format=csv
+  python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"
+} >> $LOG 2>&1
+nvidia-smi --query-gpu=timestamp,utilization.gpu,memory.used --format=csv -l 15 > $C/gpu_util.csv 2>&1 &
+
+train blind_rough 7.5 0.85 ppo.num_envs=8192
+
+note "bench blind_rough"
+XLA_PYTHON_CLIENT_MEM_FRACTION=0.85 timeout 330 python3 -m catwalk_jax.bench experiment=blind_rough \
+  --batch-sizes 1024 4096 8192 16384 --ppo-batch-sizes 4096 16384 --env-steps 50 \
+  --ppo-iterations 3 --brax-batch 4096 --out $C/bench.json > $C/bench.log 2>&1
+note "bench exit $?"
+
+for name in blind_flat_baseline blind_flat_shaped isaaclab_like; do
+  train $name 8 0.28 ppo.num_envs=4096 &
+  sleep 20  # stagger the compiles
+done
+wait
+
+note "bench vision_rough"
+XLA_PYTHON_CLIENT_MEM_FRACTION=0.85 timeout 200 python3 -m catwalk_jax.bench experiment=vision_rough \
+  --batch-sizes 1024 4096 --ppo-batch-sizes 1024 --env-steps 20 --ppo-iterations 1 \
+  --brax-batch 0 --out $C/bench_vision.json > $C/bench_vision.log 2>&1
+note "bench vision exit $?"
+touch $C/DONE
