@@ -39,24 +39,28 @@ train() {  # name minutes mem_fraction overrides...
   python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"
 } >> $LOG 2>&1
 nvidia-smi --query-gpu=timestamp,utilization.gpu,memory.used --format=csv -l 15 > $C/gpu_util.csv 2>&1 &
+UTIL_PID=$!
 
 train blind_rough 7.5 0.85 ppo.num_envs=8192
 
 note "bench blind_rough"
-XLA_PYTHON_CLIENT_MEM_FRACTION=0.85 timeout 330 python3 -m catwalk_jax.bench experiment=blind_rough \
-  --batch-sizes 1024 4096 8192 16384 --ppo-batch-sizes 4096 16384 --env-steps 50 \
+XLA_PYTHON_CLIENT_MEM_FRACTION=0.85 timeout 480 python3 -m catwalk_jax.bench experiment=blind_rough \
+  --batch-sizes 1024 4096 8192 16384 --ppo-batch-sizes 4096 8192 --env-steps 50 \
   --ppo-iterations 3 --brax-batch 4096 --out $C/bench.json > $C/bench.log 2>&1
 note "bench exit $?"
 
+pids=()
 for name in blind_flat_baseline blind_flat_shaped isaaclab_like; do
   train $name 8 0.28 ppo.num_envs=4096 &
+  pids+=($!)
   sleep 20  # stagger the compiles
 done
-wait
+wait "${pids[@]}"  # not a bare `wait`: the nvidia-smi logger never ends
 
 note "bench vision_rough"
 XLA_PYTHON_CLIENT_MEM_FRACTION=0.85 timeout 200 python3 -m catwalk_jax.bench experiment=vision_rough \
   --batch-sizes 1024 4096 --ppo-batch-sizes 1024 --env-steps 20 --ppo-iterations 1 \
   --brax-batch 0 --out $C/bench_vision.json > $C/bench_vision.log 2>&1
 note "bench vision exit $?"
+kill $UTIL_PID 2>/dev/null
 touch $C/DONE

@@ -122,6 +122,22 @@ def _resolve(overrides: list[str], num_envs: int) -> config_lib.Resolved:
     return config_lib.resolve(config_lib.compose(overrides + [f"ppo.num_envs={num_envs}"]))
 
 
+def _brax_row(results: dict, overrides: list[str], args) -> None:
+    row = bench_brax(_resolve(overrides, args.brax_batch), args.ppo_iterations)
+    results["brax"] = row
+    _save(results, args.out)
+    print(f"brax {args.brax_batch:>6} envs: {_fmt(row['steps_per_s'], '>12,.0f')} env steps/s"
+          f"  (setup + compile + first epoch {row['setup_compile_first_epoch_s']:.1f} s)",
+          flush=True)
+
+
+def _save(results: dict, path: str) -> None:
+    """Rewritten after every row, so a run stopped by a time limit keeps what it measured."""
+    if path:
+        with open(path, "w") as f:
+            json.dump(results, f, indent=1)
+
+
 def _fmt(value, spec: str) -> str:
     return "-" if value is None else format(value, spec)
 
@@ -142,12 +158,14 @@ def main(argv: list[str] | None = None) -> int:
     overrides = args.overrides or ["experiment=blind_rough"]
     if not any(o.startswith("experiment=") for o in overrides):
         overrides = ["experiment=blind_rough", *overrides]
-    sizes = [b for b in args.batch_sizes + (args.ppo_batch_sizes or []) + [args.brax_batch]]
-    bad = [b for b in sizes if b < 0] or ([args.env_steps] if args.env_steps < 1 else [])
-    if bad or args.ppo_iterations < 1:
-        print(f"error: batch sizes must be >= 1 and --env-steps/--ppo-iterations >= 1 "
-              f"(got {bad or args.ppo_iterations})", file=sys.stderr)
-        return 2
+    checks = [("--batch-sizes", b, 1) for b in args.batch_sizes]
+    checks += [("--ppo-batch-sizes", b, 1) for b in args.ppo_batch_sizes or []]
+    checks += [("--brax-batch", args.brax_batch, 0), ("--env-steps", args.env_steps, 1),
+               ("--ppo-iterations", args.ppo_iterations, 1)]
+    for flag, value, least in checks:
+        if value < least:
+            print(f"error: {flag} {value}: must be >= {least}", file=sys.stderr)
+            return 2
     try:
         base = _resolve(overrides, args.batch_sizes[0])
     except config_lib.ConfigError as err:
@@ -168,24 +186,25 @@ def main(argv: list[str] | None = None) -> int:
     for batch in args.batch_sizes:
         row = bench_env(env, batch, args.env_steps)
         results["env"].append(row)
+        _save(results, args.out)
         print(f"env  {batch:>6} envs: {row['steps_per_s']:>12,.0f} env steps/s  compile "
               f"{row['compile_s']:6.1f} s  exec {_fmt(row['exec_gib'], '.2f')} GiB  peak "
               f"{_fmt(row['peak_gib'], '.2f')} GiB", flush=True)
-    for batch in (args.batch_sizes if args.ppo_batch_sizes is None else args.ppo_batch_sizes):
+    ppo_sizes = args.batch_sizes if args.ppo_batch_sizes is None else args.ppo_batch_sizes
+    # brax runs right after our PPO at its batch size, before larger (slower to compile) ones
+    brax_after = next((i for i, b in enumerate(ppo_sizes) if b == args.brax_batch),
+                      len(ppo_sizes) - 1)
+    if args.brax_batch and not ppo_sizes:
+        _brax_row(results, overrides, args)
+    for i, batch in enumerate(ppo_sizes):
         row = bench_ppo(_resolve(overrides, batch), args.ppo_iterations)
         results["ppo"].append(row)
+        _save(results, args.out)
         print(f"ppo  {batch:>6} envs: {row['steps_per_s']:>12,.0f} env steps/s  compile "
               f"{row['compile_s']:6.1f} s  exec {_fmt(row['exec_gib'], '.2f')} GiB  peak "
               f"{_fmt(row['peak_gib'], '.2f')} GiB", flush=True)
-    if args.brax_batch:
-        row = bench_brax(_resolve(overrides, args.brax_batch), args.ppo_iterations)
-        results["brax"] = row
-        print(f"brax {args.brax_batch:>6} envs: {_fmt(row['steps_per_s'], '>12,.0f')} env steps/s"
-              f"  (setup + compile + first epoch {row['setup_compile_first_epoch_s']:.1f} s)",
-              flush=True)
-    if args.out:
-        with open(args.out, "w") as f:
-            json.dump(results, f, indent=1)
+        if args.brax_batch and i == brax_after:
+            _brax_row(results, overrides, args)
     return 0
 
 
