@@ -66,6 +66,8 @@ class EnvConfig:
     """Go1 env settings. Shapes, flags and timing are static; values become `EnvParams`."""
 
     control_dt: float = 0.02
+    # physics step, s (None: the MJCF's 0.004); evaluation checks a gait at a 4x smaller one
+    physics_dt: float | None = None
     episode_length_s: float = 20.0
     action_scale: float = 0.25
     action_clip: float = 10.0
@@ -117,6 +119,13 @@ class EnvConfig:
             (
                 self.control_dt > 0 and self.episode_length_s >= self.control_dt,
                 "control_dt must be > 0 and episode_length_s >= control_dt",
+            ),
+            (
+                self.physics_dt is None or (
+                    0 < self.physics_dt <= self.control_dt
+                    and abs(round(self.control_dt / self.physics_dt) * self.physics_dt
+                            - self.control_dt) < 1e-9),
+                f"physics_dt={self.physics_dt} must divide control_dt={self.control_dt}",
             ),
             (self.action_scale > 0 and self.action_clip > 0, "action_scale, action_clip > 0"),
             (self.kp >= 0 and self.kd >= 0, "kp and kd must be >= 0"),

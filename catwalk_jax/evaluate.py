@@ -8,7 +8,8 @@ r"""Gait evaluation of exported policies: metrics, plots, a report and videos in
 Keys (key=value; `policy` may repeat, as PATH or NAME=PATH):
   terrain=PRESET (flat)   tile=TYPE level=K|max (all columns, level 0)   terrain.FIELD=VALUE
   episodes=N (4)  seconds=S (10)  commands=vx:vy:wz,... (1:0:0,0.5:0:0,0.5:0:0.5,0:0.5:0)
-  noise=, dr=, pushes= (false)  warmup_s=1  video=true  video_seconds=6
+  noise=, dr=, pushes= (false)  physics_dt=S (the policy's: 0.004)  warmup_s=1
+  video=true  video_seconds=6
   sweep=false  sweep_levels=0,4,9  seed=0  out=DIR (outputs/eval-<time>)  overwrite=false
 Episode i runs command i mod len(commands) on the i-th selected column (nearest the centre
 first), facing +x. Noise, domain randomization and pushes are off unless switched on.
@@ -59,6 +60,7 @@ class EvalSettings:
     noise: bool = False
     dr: bool = False
     pushes: bool = False
+    physics_dt: float | None = None  # physics step, s (None: the policy's, 0.004)
     video: bool = True
     warmup_s: float = 1.0  # gait metrics skip the first min(warmup_s, seconds / 2)
     video_seconds: float = 6.0
@@ -89,6 +91,8 @@ class EvalSettings:
         for name in ("seconds", "video_seconds"):
             if not getattr(self, name) > 0:
                 raise EvalError(f"{name}={getattr(self, name)!r} must be > 0")
+        if self.physics_dt is not None and not 0 < self.physics_dt <= 0.02:
+            raise EvalError(f"physics_dt={self.physics_dt!r} must be in (0, 0.02] s")
         if not self.warmup_s >= 0:
             raise EvalError(f"warmup_s={self.warmup_s!r} must be >= 0")
         if not self.commands or any(len(c) != 3 for c in self.commands):
@@ -251,6 +255,14 @@ def evaluate(
     if not names:
         raise EvalError("no policy given (policy=PATH)")
     loaded = {name: rollout.load_policy(str(path)) for name, path in names.items()}
+    flags = (settings.seconds, settings.noise, settings.dr, settings.pushes, settings.physics_dt)
+    configs = {}
+    for name, policy in loaded.items():
+        try:
+            configs[name] = rollout.eval_env_config(rollout.env_config_from_meta(policy.meta),
+                                                    *flags)
+        except ValueError as err:
+            raise EvalError(f"policy {name!r}: {str(err).splitlines()[0]}") from None
     out = _prepare_out(out_dir, overwrite) if out_dir is not None else None
     t_start = time.time()
     terrain_cfg = settings.terrain_config()
@@ -266,9 +278,8 @@ def evaluate(
     built: dict[Any, Any] = {}  # one env per distinct evaluation EnvConfig
     _log(f"{len(loaded)} policies x {settings.episodes} episodes x {settings.seconds:g} s; "
          "the first rollout compiles (about a minute on CPU) ...")  # fmt: skip
-    flags = (settings.seconds, settings.noise, settings.dr, settings.pushes)
     for name, policy in loaded.items():
-        cfg = rollout.eval_env_config(rollout.env_config_from_meta(policy.meta), *flags)
+        cfg = configs[name]
         if cfg not in built:
             built[cfg] = rollout.make_eval_env(policy.meta, terrain_cfg, key_env, *flags,
                                                terrain_map=terrain_map)  # fmt: skip
@@ -348,6 +359,8 @@ def _report(metrics: dict, images: dict[str, list[str]]) -> str:
     names = list(metrics["policies"])
     table = plots.comparison_table({n: metrics["policies"][n]["scalars"] for n in names})
     flags = ", ".join(f"{k} {'on' if s[k] else 'off'}" for k in ("noise", "dr", "pushes"))
+    if s.get("physics_dt"):
+        flags += f", physics step {s['physics_dt']:g} s"
     tile = s["tile"] or "every column"
     lines = [
         "# Gait evaluation", "",
@@ -453,7 +466,7 @@ def _yaml(text: str) -> Any:
 _PARSERS = {
     **{k: (_bool, "true or false") for k in ("noise", "dr", "pushes", "video", "sweep")},
     **{k: (int, "an integer") for k in ("episodes", "seed")},
-    **{k: (float, "a number") for k in ("seconds", "video_seconds", "warmup_s")},
+    **{k: (float, "a number") for k in ("seconds", "video_seconds", "warmup_s", "physics_dt")},
     "level": (lambda v: v if v == "max" else int(v), "an integer or max"),
     "sweep_levels": (lambda v: tuple(int(x) for x in v.split(",") if x), "integers a,b,c"),
     "commands": (_commands, "vx:vy:wz,... e.g. commands=1:0:0,0.5:0:0.5"),

@@ -37,6 +37,10 @@ steps valid; a *stride* of leg i runs from one touchdown to the next, with no in
   base height        mean above the ground, and the within-episode standard deviation.
   roll/pitch RMS     sqrt(mean(angle^2)); vz RMS of the base vertical velocity.
   foot slip          mean horizontal foot speed while in contact (walk-these-ways `feet_slip`).
+                     The speed is the foot sphere's centre: rolling the sphere about its
+                     contact point (r = 2 cm) counts too, so a perfect stance is not 0.
+  penetration        mean depth of the foot sphere below the terrain surface while in contact
+                     (and the maximum): how far MJX's soft contacts let a foot sink, m.
   touchdown speed    downward foot speed on the last airborne step before a touchdown
                      (walk-these-ways `feet_impact_vel`; Watanabe et al. 2025, quiet walking).
   peak force         per stance phase, the maximum normal contact force; mean over stances
@@ -374,6 +378,11 @@ def _contact_metrics(record: GaitRecord, min_swing: float, phase_tol: float):
     stance_steps = stance.sum(axis=(0, 1))
     slip = np.where(stance, foot_speed, 0).sum(axis=(0, 1)) / np.maximum(stance_steps, 1)
     leg["slip"] = np.where(stance_steps > 0, slip, np.nan)
+    # Soft contacts let a foot sink below the surface; much sinking would be a physics exploit.
+    sink = np.maximum(-np.asarray(record.foot_clearance), 0.0)
+    depth = np.where(stance, sink, 0).sum(axis=(0, 1)) / np.maximum(stance_steps, 1)
+    leg["penetration"] = np.where(stance_steps > 0, depth, np.nan)
+    s["penetration_max"] = float(np.where(stance, sink, 0).max()) if stance.any() else np.nan
     leg["touchdown_vz"] = np.array([_nanmean(x) for x in ev["td_vz"]])
     leg["peak_force"] = np.array([_nanmean(x) for x in ev["peak"]])
     s["peak_force_max"] = float(max((x.max() for x in ev["peak"] if x.size), default=np.nan))

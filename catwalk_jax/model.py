@@ -139,9 +139,13 @@ def set_heights_mjx(mjx_model: mjx.Model, hfield: HFieldSpec, heights: jax.Array
     return mjx_model.replace(hfield_data=data.astype(mjx_model.hfield_data.dtype))
 
 
-def build(hfield: HFieldSpec, heights: np.ndarray | None = None, friction: float = 1.0):
-    """Build both models; returns `(mujoco.MjModel, mjx.Model)` with the given heights."""
+def build(hfield: HFieldSpec, heights: np.ndarray | None = None, friction: float = 1.0,
+          timestep: float | None = None):
+    """Build both models; returns `(mujoco.MjModel, mjx.Model)` with the given heights
+    (and physics `timestep`, s, where given: else the MJCF's)."""
     mj_model = build_mj_model(hfield, friction=friction)
+    if timestep is not None:
+        mj_model.opt.timestep = timestep
     if heights is not None:
         set_heights_mj(mj_model, hfield, np.asarray(heights))
     return mj_model, mjx.put_model(mj_model, impl="jax")

@@ -295,6 +295,8 @@ TABLE_ROWS = (
     ("roll_rms", "roll RMS (rad)", "{:.3f}", -1),
     ("pitch_rms", "pitch RMS (rad)", "{:.3f}", -1),
     ("slip", "foot slip (m/s)", "{:.3f}", -1),
+    ("penetration", "foot penetration, mean in stance (m)", "{:.4f}", -1),
+    ("penetration_max", "foot penetration, max (m)", "{:.4f}", -1),
     ("touchdown_vz", "touchdown speed (m/s)", "{:.3f}", -1),
     ("peak_force_bw", "peak contact force (body weights)", "{:.2f}", -1),
     ("cot", "cost of transport", "{:.2f}", -1),

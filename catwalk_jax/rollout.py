@@ -115,10 +115,11 @@ def env_config_from_meta(meta: dict) -> env_lib.EnvConfig:
 
 def eval_env_config(
     cfg: env_lib.EnvConfig, seconds: float, noise: bool = False, dr: bool = False,
-    pushes: bool = False,
+    pushes: bool = False, physics_dt: float | None = None,
 ) -> env_lib.EnvConfig:
     """`cfg` for evaluation: no time-out within `seconds`, no curriculum, and observation
-    noise, domain randomization and pushes statically removed unless asked for."""
+    noise, domain randomization and pushes statically removed unless asked for; the physics
+    step replaced by `physics_dt` where given (the PD law still runs at every physics step)."""
     nominal = cfg.evaluation()
     rand = cfg.randomization if dr else nominal.randomization
     push = cfg.randomization.push_vel_xy if pushes else 0.0
@@ -128,16 +129,17 @@ def eval_env_config(
         curriculum=False,
         noise=cfg.noise if noise else nominal.noise,
         randomization=dataclasses.replace(rand, push_vel_xy=push),
+        physics_dt=cfg.physics_dt if physics_dt is None else float(physics_dt),
     ).validate()
 
 
 def make_eval_env(
     meta: dict, terrain_cfg: terrain_lib.TerrainConfig, key: jax.Array, seconds: float,
     noise: bool = False, dr: bool = False, pushes: bool = False,
-    terrain_map: terrain_lib.TerrainMap | None = None,
+    physics_dt: float | None = None, terrain_map: terrain_lib.TerrainMap | None = None,
 ) -> env_lib.Env:
     """The env a policy is evaluated in (its training config, adapted by `eval_env_config`)."""
-    cfg = eval_env_config(env_config_from_meta(meta), seconds, noise, dr, pushes)
+    cfg = eval_env_config(env_config_from_meta(meta), seconds, noise, dr, pushes, physics_dt)
     return env_lib.make_env(cfg, terrain_cfg, key, terrain_map=terrain_map)
 
 

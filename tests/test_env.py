@@ -293,3 +293,12 @@ def test_step_compiles_once(env, state0, flat_params):
     if hasattr(STEP, "_cache_size"):
         assert STEP._cache_size() == 1
         assert RESET._cache_size() == 1
+
+
+def test_physics_dt_sets_the_model_step_and_the_substep_count(env):
+    fine = go1_env.make_env(go1_env.EnvConfig(bounds_margin=0.5, physics_dt=0.001),
+                            env.terrain_cfg, jax.random.key(0), terrain_map=env.terrain)
+    assert fine.mj_model.opt.timestep == pytest.approx(0.001)
+    assert fine.params.static.n_substeps == 20 and env.params.static.n_substeps == 5
+    with pytest.raises(ValueError, match="physics_dt=0.003"):
+        go1_env.EnvConfig(physics_dt=0.003).validate()

@@ -99,6 +99,8 @@ def _run_main(args, capsys):
     (["seconds=-1"], "seconds"),
     (["commands=1:0"], "vx:vy:wz"),
     (["speed=3"], "unknown key"),
+    (["physics_dt=-0.001"], "physics_dt"),
+    (["physics_dt=0.003"], "must divide control_dt"),
     (["policy=/no/such/policy.npz"], "cannot read policy file"),
     (["policy=CORRUPT"], "cannot read policy file"),
     ([], "exists and is not empty"),

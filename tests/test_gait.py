@@ -169,6 +169,17 @@ def test_slip_zero_for_stationary_stance_feet_and_measured_when_sliding():
     assert scalars(rec.replace(foot_vel=vel))["slip"] == pytest.approx(0.1)
 
 
+def test_penetration_is_the_stance_depth_below_the_surface():
+    rec = synthetic_record(TROT, 0.5)
+    clear = np.where(rec.contact, 0.0, rec.foot_clearance)
+    assert scalars(rec.replace(foot_clearance=clear))["penetration"] == 0.0
+    clear = np.where(rec.contact, -0.004, rec.foot_clearance)  # every stance foot 4 mm deep
+    clear[5, 0, 0] = -0.009 if rec.contact[5, 0, 0] else clear[5, 0, 0]
+    s = scalars(rec.replace(foot_clearance=clear))
+    assert s["penetration"] == pytest.approx(0.004, abs=2e-4)
+    assert s["penetration_max"] == pytest.approx(0.009 if rec.contact[5, 0, 0] else 0.004)
+
+
 def test_cost_of_transport_and_tracking_on_constructed_case():
     rec = synthetic_record(TROT, 0.5, num_episodes=2, mass=10.0, speed=0.6)
     rec = rec.replace(joint_torque=2.0 * np.ones_like(rec.joint_torque),

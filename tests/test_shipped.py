@@ -1,0 +1,43 @@
+"""The policies shipped in catwalk_jax/policies: complete files that walk in C MuJoCo."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from catwalk_jax import deploy, play, train
+
+SHIPPED = train.shipped_policies()
+EXPECTED = {"blind_flat_baseline", "blind_flat_shaped", "blind_rough", "isaaclab_like"}
+
+
+def test_the_four_blind_policies_ship_with_config_and_provenance():
+    assert set(SHIPPED) == EXPECTED
+    for name, path in SHIPPED.items():
+        assert os.path.getsize(path) < 2_000_000, name  # small files only
+        policy = deploy.Policy.load(path)
+        meta = policy.meta
+        assert meta["experiment"] == name and meta["commit"], name
+        assert meta["training"]["card"].startswith("NVIDIA"), name
+        assert meta["training"]["env_steps"] > 10_000_000, name
+        with open(path[:-4] + ".yaml") as f:
+            assert f"experiment: {name}" in f.read()
+        obs = np.zeros(meta["obs_size"], np.float32)
+        obs[8] = -1.0  # gravity straight down in the body frame
+        action = policy.act(obs)
+        assert action.shape == (12,) and np.all(np.isfinite(action))
+
+
+def test_shipped_flat_policy_walks_20s_in_c_mujoco(tmp_path):
+    """The sim-to-sim check on a trained policy: no fall, and it follows 0.5 m/s forward."""
+    out = tmp_path / "play"
+    code = play.main([f"policy={SHIPPED['blind_flat_shaped']}", "terrain=flat", "seconds=20",
+                      f"out={out}", "video=false", "command=0.5,0,0"])  # fmt: skip
+    assert code == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["falls"] == 0
+    assert metrics["track_err_xy"] < 0.15
+    assert metrics["scalars"]["speed_mean"] == pytest.approx(0.5, abs=0.1)
