@@ -59,8 +59,9 @@ def make_evaluator(task: ct.Task, num_episodes: int = 256, seed: int = 123):
     return run
 
 
-def run_ours(task, args, evaluate):
-    config = ppo.PPOConfig(
+def _config(args) -> ppo.PPOConfig:
+    """The PPO sizes both learners share."""
+    return ppo.PPOConfig(
         num_envs=args.num_envs,
         unroll_length=args.unroll_length,
         num_minibatches=args.num_minibatches,
@@ -68,6 +69,10 @@ def run_ours(task, args, evaluate):
         actor_hidden_sizes=args.hidden,
         critic_hidden_sizes=args.hidden,
     )
+
+
+def run_ours(task, args, evaluate):
+    config = _config(args)
     init, train_step = ppo.make_train_step(task.reset, task.step, config, task.action_size)
     policy = ppo.make_policy(config, ppo.env_sizes(task.reset, task.action_size))
     score = jax.jit(lambda p, n: evaluate(lambda obs: policy(p, n, obs, None, True)))
@@ -96,14 +101,7 @@ def run_brax(task, args, evaluate):
         ret = jax.jit(lambda: evaluate(lambda obs: act(brax_compat.to_brax_obs(obs), None)[0]))()
         curve.append((int(step), float(ret)))
 
-    config = ppo.PPOConfig(
-        num_envs=args.num_envs,
-        unroll_length=args.unroll_length,
-        num_minibatches=args.num_minibatches,
-        num_epochs=args.num_epochs,
-        actor_hidden_sizes=args.hidden,
-        critic_hidden_sizes=args.hidden,
-    )
+    config = _config(args)
     out = brax_compat.train_brax_ppo(
         task.reset, task.step, task.action_size, config, args.steps_per_chunk, args.chunks,
         episode_length=task.episode_length, seed=args.seed, policy_params_fn=policy_params_fn,
