@@ -2,22 +2,26 @@
 # One GPU lease, one campaign: train the four blind policies, benchmark, all in the background
 # so that a training run may outlast one device call (10 min). Everything lands in /tmp/campaign.
 #
-#   bash benchmarks/gpu_campaign.sh start    # copy the tree, launch the jobs detached (setsid)
-#   bash benchmarks/gpu_collect.sh SECONDS   # wait (at most SECONDS) and pack results into $OUT
+#   bash benchmarks/gpu_campaign.sh start [PLAN]  # copy the tree, launch detached (setsid)
+#   bash benchmarks/gpu_collect.sh SECONDS        # wait (at most SECONDS), pack into $OUT
 #
-# Order = priority (a lease may end early): blind_rough alone (its throughput is the headline
+# PLAN blind4 (default; 2026-12-14's lease): blind_rough alone (its throughput is the headline
 # figure), the benchmark alone, then the three other policies side by side on the one GPU
 # (they share it, so their steps/s are not throughput figures), then the vision benchmark.
+# PLAN rough20: blind_rough alone for 18 min (the 20-minute curriculum target), the
+# benchmark with brax's PPO, then the vision benchmark. Order = priority: a lease may end early.
 # Expects PYTHONPATH to hold the carried wheels (see ../shared/device/wheels.sh).
 set -u
 C=/tmp/campaign
+PLAN=${2:-blind4}
 if [ "${1:-}" = start ]; then
+  case $PLAN in blind4|rough20) ;; *) echo "error: plan '$PLAN' unknown; allowed: blind4, rough20" >&2; exit 2;; esac
   mkdir -p $C && rm -rf $C/src && mkdir $C/src
   cp -r catwalk_jax experiments benchmarks pyproject.toml $C/src/
   git rev-parse HEAD > $C/commit.txt 2>/dev/null || true
   git status --short > $C/git_status.txt 2>/dev/null || true
-  setsid nohup bash $C/src/benchmarks/gpu_campaign.sh run > $C/driver.log 2>&1 < /dev/null &
-  sleep 2; echo "campaign started (pid $!)"; exit 0
+  setsid nohup bash $C/src/benchmarks/gpu_campaign.sh run $PLAN > $C/driver.log 2>&1 < /dev/null &
+  sleep 2; echo "campaign $PLAN started (pid $!)"; exit 0
 fi
 
 cd $C/src
@@ -41,21 +45,28 @@ train() {  # name minutes mem_fraction overrides...
 nvidia-smi --query-gpu=timestamp,utilization.gpu,memory.used --format=csv -l 15 > $C/gpu_util.csv 2>&1 &
 UTIL_PID=$!
 
-train blind_rough 7.5 0.85 ppo.num_envs=8192
+bench_rough() {  # seconds
+  note "bench blind_rough"
+  XLA_PYTHON_CLIENT_MEM_FRACTION=0.85 timeout $1 python3 -m catwalk_jax.bench experiment=blind_rough \
+    --batch-sizes 1024 4096 8192 16384 --ppo-batch-sizes 4096 8192 --env-steps 50 \
+    --ppo-iterations 3 --brax-batch 4096 --out $C/bench.json > $C/bench.log 2>&1
+  note "bench exit $?"
+}
 
-note "bench blind_rough"
-XLA_PYTHON_CLIENT_MEM_FRACTION=0.85 timeout 480 python3 -m catwalk_jax.bench experiment=blind_rough \
-  --batch-sizes 1024 4096 8192 16384 --ppo-batch-sizes 4096 8192 --env-steps 50 \
-  --ppo-iterations 3 --brax-batch 4096 --out $C/bench.json > $C/bench.log 2>&1
-note "bench exit $?"
-
-pids=()
-for name in blind_flat_baseline blind_flat_shaped isaaclab_like; do
-  train $name 8 0.28 ppo.num_envs=4096 &
-  pids+=($!)
-  sleep 20  # stagger the compiles
-done
-wait "${pids[@]}"  # not a bare `wait`: the nvidia-smi logger never ends
+if [ $PLAN = rough20 ]; then
+  train blind_rough 18 0.85 ppo.num_envs=8192
+  bench_rough 420
+else
+  train blind_rough 7.5 0.85 ppo.num_envs=8192
+  bench_rough 480
+  pids=()
+  for name in blind_flat_baseline blind_flat_shaped isaaclab_like; do
+    train $name 8 0.28 ppo.num_envs=4096 &
+    pids+=($!)
+    sleep 20  # stagger the compiles
+  done
+  wait "${pids[@]}"  # not a bare `wait`: the nvidia-smi logger never ends
+fi
 
 note "bench vision_rough"
 XLA_PYTHON_CLIENT_MEM_FRACTION=0.85 timeout 200 python3 -m catwalk_jax.bench experiment=vision_rough \

@@ -157,10 +157,18 @@ def _spawn(params: EnvParams, key: jax.Array, origin: jax.Array):
     return qpos, jnp.concatenate([base_vel, jnp.zeros(12)])
 
 
-def _zero_metrics(level: jax.Array) -> dict[str, jax.Array]:
+def _level_metrics(level: jax.Array, num_levels: int) -> dict[str, jax.Array]:
+    """Mean level, and the share of envs on the upper levels (the top 30 % of rows: 7-9 of
+    0-9), which tells a curriculum that has reached the hard tiles from one spread out."""
+    upper = num_levels - max(1, round(0.3 * num_levels))
+    return {"terrain/level": level.astype(jnp.float32),
+            "terrain/upper_share": (level >= upper).astype(jnp.float32)}
+
+
+def _zero_metrics(level: jax.Array, num_levels: int) -> dict[str, jax.Array]:
     metrics = {f"reward/{name}": jnp.zeros(()) for name in rw.TERMS}
     metrics.update({name: jnp.zeros(()) for name in METRIC_FLAGS})
-    metrics["terrain/level"] = level.astype(jnp.float32)
+    metrics.update(_level_metrics(level, num_levels))
     return metrics
 
 
@@ -204,7 +212,7 @@ def _new_episode(params: EnvParams, key, level, column, forward: bool, base=None
         last_action=zeros12, last_last_action=zeros12, feet_air_time=jnp.zeros(4),
         last_contact=jnp.zeros(4, bool), level=level, column=column, origin=origin,
         commanded_distance=jnp.zeros(()), step_count=zero_i, next_push=next_push, rand=rand,
-        key=key, metrics=_zero_metrics(level), signals=Signals.zeros(),
+        key=key, metrics=_zero_metrics(level, st.num_levels), signals=Signals.zeros(),
     )  # fmt: skip
 
 
@@ -371,7 +379,7 @@ def step(params: EnvParams, state: EnvState, action: jax.Array) -> EnvState:
     terminated, truncated, flags = _endings(params, data, signals, gravity, step_count)
     flags["push"] = pushed
     metrics.update({n: f.astype(jnp.float32) for n, f in flags.items()})
-    metrics["terrain/level"] = state.level.astype(jnp.float32)
+    metrics.update(_level_metrics(state.level, st.num_levels))
 
     # COMMANDS: resampled after the reward, so the next observation shows the new one.
     distance_so_far = state.commanded_distance + jnp.linalg.norm(state.command[:2]) * cfg.control_dt

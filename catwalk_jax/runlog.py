@@ -20,6 +20,7 @@ _BAR_FIELDS = {
     "episode/return": "ret",
     "episode/length": "len",
     "env/terrain/level": "level",
+    "env/terrain/upper_share": "upper",
     "train/sps": "sps",
 }
 

@@ -302,3 +302,12 @@ def test_physics_dt_sets_the_model_step_and_the_substep_count(env):
     assert fine.params.static.n_substeps == 20 and env.params.static.n_substeps == 5
     with pytest.raises(ValueError, match="physics_dt=0.003"):
         go1_env.EnvConfig(physics_dt=0.003).validate()
+
+
+def test_upper_level_share_counts_the_top_30_percent_of_rows(state0):
+    levels = jnp.arange(10)
+    share = go1_env._level_metrics(levels, 10)["terrain/upper_share"]
+    assert share.tolist() == [0.0] * 7 + [1.0] * 3
+    # 2 levels: only the top row is "upper"; the reset state logs it per env
+    np.testing.assert_array_equal(state0.metrics["terrain/upper_share"],
+                                  (state0.level >= 1).astype(np.float32))
