@@ -107,9 +107,7 @@ def bench_ppo(resolved: config_lib.Resolved, iterations: int) -> dict:
 def bench_brax(resolved: config_lib.Resolved, iterations: int, epochs: int = 3) -> dict:
     from catwalk_jax import brax_compat  # brax is imported only when asked for
 
-    key_terrain = jax.random.fold_in(jax.random.PRNGKey(resolved.train.seed), 1)
-    env = env_lib.make_env(resolved.env, resolved.terrain, key_terrain)
-    reset_fn, step_fn = env.bind()
+    reset_fn, step_fn = train_lib.make_env(resolved).bind()
     out = brax_compat.train_brax_ppo(reset_fn, step_fn, 12, resolved.ppo, iterations, epochs)
     sps = out["sps"]
     return {"batch": resolved.ppo.num_envs,
@@ -181,8 +179,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{base.ppo.num_minibatches} minibatches x {base.ppo.num_epochs} epochs", flush=True)
     results: dict = {"device": dev.device_kind, "jax": jax.__version__, "overrides": overrides,
                      "env": [], "ppo": [], "brax": None}
-    key_terrain = jax.random.fold_in(jax.random.PRNGKey(base.train.seed), 1)
-    env = env_lib.make_env(base.env, base.terrain, key_terrain)
+    env = train_lib.make_env(base)
     for batch in args.batch_sizes:
         row = bench_env(env, batch, args.env_steps)
         results["env"].append(row)

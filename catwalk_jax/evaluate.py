@@ -91,8 +91,9 @@ class EvalSettings:
         for name in ("seconds", "video_seconds"):
             if not getattr(self, name) > 0:
                 raise EvalError(f"{name}={getattr(self, name)!r} must be > 0")
-        if self.physics_dt is not None and not 0 < self.physics_dt <= 0.02:
-            raise EvalError(f"physics_dt={self.physics_dt!r} must be in (0, 0.02] s")
+        if self.physics_dt is not None and not self.physics_dt > 0:
+            raise EvalError(f"physics_dt={self.physics_dt!r} must be > 0 (and divide each "
+                            "policy's control_dt)")
         if not self.warmup_s >= 0:
             raise EvalError(f"warmup_s={self.warmup_s!r} must be >= 0")
         if not self.commands or any(len(c) != 3 for c in self.commands):
@@ -245,6 +246,7 @@ def evaluate(
     """
     import jax
 
+    from catwalk_jax import env as env_lib
     from catwalk_jax import rollout
 
     try:
@@ -281,8 +283,7 @@ def evaluate(
     for name, policy in loaded.items():
         cfg = configs[name]
         if cfg not in built:
-            built[cfg] = rollout.make_eval_env(policy.meta, terrain_cfg, key_env, *flags,
-                                               terrain_map=terrain_map)  # fmt: skip
+            built[cfg] = env_lib.make_env(cfg, terrain_cfg, key_env, terrain_map=terrain_map)
         env = envs[name] = built[cfg]
         # Every policy gets the same key: the same spawns, a paired comparison.
         traces[name], records[name], reports[name], entry = _evaluate_policy(

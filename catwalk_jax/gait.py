@@ -379,10 +379,10 @@ def _contact_metrics(record: GaitRecord, min_swing: float, phase_tol: float):
     slip = np.where(stance, foot_speed, 0).sum(axis=(0, 1)) / np.maximum(stance_steps, 1)
     leg["slip"] = np.where(stance_steps > 0, slip, np.nan)
     # Soft contacts let a foot sink below the surface; much sinking would be a physics exploit.
-    sink = np.maximum(-np.asarray(record.foot_clearance), 0.0)
-    depth = np.where(stance, sink, 0).sum(axis=(0, 1)) / np.maximum(stance_steps, 1)
+    sink = np.where(stance, np.maximum(-np.asarray(record.foot_clearance), 0.0), 0.0)
+    depth = sink.sum(axis=(0, 1)) / np.maximum(stance_steps, 1)
     leg["penetration"] = np.where(stance_steps > 0, depth, np.nan)
-    s["penetration_max"] = float(np.where(stance, sink, 0).max()) if stance.any() else np.nan
+    s["penetration_max"] = float(sink.max()) if stance.any() else np.nan
     leg["touchdown_vz"] = np.array([_nanmean(x) for x in ev["td_vz"]])
     leg["peak_force"] = np.array([_nanmean(x) for x in ev["peak"]])
     s["peak_force_max"] = float(max((x.max() for x in ev["peak"] if x.size), default=np.nan))

@@ -136,10 +136,10 @@ def eval_env_config(
 def make_eval_env(
     meta: dict, terrain_cfg: terrain_lib.TerrainConfig, key: jax.Array, seconds: float,
     noise: bool = False, dr: bool = False, pushes: bool = False,
-    physics_dt: float | None = None, terrain_map: terrain_lib.TerrainMap | None = None,
+    terrain_map: terrain_lib.TerrainMap | None = None,
 ) -> env_lib.Env:
     """The env a policy is evaluated in (its training config, adapted by `eval_env_config`)."""
-    cfg = eval_env_config(env_config_from_meta(meta), seconds, noise, dr, pushes, physics_dt)
+    cfg = eval_env_config(env_config_from_meta(meta), seconds, noise, dr, pushes)
     return env_lib.make_env(cfg, terrain_cfg, key, terrain_map=terrain_map)
 
 

@@ -53,10 +53,15 @@ class Trainer:
     policy_fn: Any
 
 
+def make_env(resolved: config_lib.Resolved) -> env_lib.Env:
+    """The run's env, its terrain drawn from the run's seed (the same map for every build)."""
+    key_terrain = jax.random.fold_in(jax.random.PRNGKey(resolved.train.seed), 1)
+    return env_lib.make_env(resolved.env, resolved.terrain, key_terrain)
+
+
 def build(resolved: config_lib.Resolved, axis_name: str | None = None) -> Trainer:
     """`axis_name`: build the train step for `parallel.make_sharded_train_chunk`."""
-    key_terrain = jax.random.fold_in(jax.random.PRNGKey(resolved.train.seed), 1)
-    env = env_lib.make_env(resolved.env, resolved.terrain, key_terrain)
+    env = make_env(resolved)
     reset_fn, step_fn = env.bind()
     init, train_step = ppo.make_train_step(reset_fn, step_fn, resolved.ppo, action_size=12,
                                            axis_name=axis_name)

@@ -222,3 +222,14 @@ def test_render_patch_has_the_maps_ground(tmp_path):
     want = [ground(full, p) for p in xy]
     np.testing.assert_allclose(got, want, atol=1e-4)
     assert np.ptp(want) > 0.02  # rough ground, so a shifted patch would not match
+
+
+def test_eval_env_config_takes_the_physics_step_and_keeps_the_policys_otherwise():
+    from catwalk_jax import env as env_lib
+    from catwalk_jax import rollout
+
+    base = env_lib.EnvConfig()
+    assert rollout.eval_env_config(base, 10.0).physics_dt is None
+    assert rollout.eval_env_config(base, 10.0, physics_dt=0.001).physics_dt == 0.001
+    with pytest.raises(ValueError, match="must divide control_dt"):
+        rollout.eval_env_config(base, 10.0, physics_dt=0.003)
