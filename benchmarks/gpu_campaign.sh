@@ -9,13 +9,18 @@
 # figure), the benchmark alone, then the three other policies side by side on the one GPU
 # (they share it, so their steps/s are not throughput figures), then the vision benchmark.
 # PLAN rough20: blind_rough alone for 18 min (the 20-minute curriculum target), the
-# benchmark with brax's PPO, then the vision benchmark. Order = priority: a lease may end early.
+# benchmark with brax's PPO, then the vision benchmark.
+# PLAN rough_vision (2026-12-14, second lease): blind_rough (8192 envs, heading commands) and
+# vision_rough (3072 envs, the paper's ~3000) side by side for 16 / 15 min, then the benchmark
+# with brax's PPO and PPO at 16,384 envs alone, then the vision benchmark alone.
+# Order = priority: a lease may end early.
 # Expects PYTHONPATH to hold the carried wheels (see ../shared/device/wheels.sh).
 set -u
 C=/tmp/campaign
 PLAN=${2:-blind4}
 if [ "${1:-}" = start ]; then
-  case $PLAN in blind4|rough20) ;; *) echo "error: plan '$PLAN' unknown; allowed: blind4, rough20" >&2; exit 2;; esac
+  case $PLAN in blind4|rough20|rough_vision) ;;
+    *) echo "error: plan '$PLAN' unknown; allowed: blind4, rough20, rough_vision" >&2; exit 2;; esac
   mkdir -p $C && rm -rf $C/src && mkdir $C/src
   cp -r catwalk_jax experiments benchmarks pyproject.toml $C/src/
   git rev-parse HEAD > $C/commit.txt 2>/dev/null || true
@@ -45,15 +50,25 @@ train() {  # name minutes mem_fraction overrides...
 nvidia-smi --query-gpu=timestamp,utilization.gpu,memory.used --format=csv -l 15 > $C/gpu_util.csv 2>&1 &
 UTIL_PID=$!
 
-bench_rough() {  # seconds
+bench_rough() {  # seconds [ppo batch sizes]
+  local seconds=$1; shift
   note "bench blind_rough"
-  XLA_PYTHON_CLIENT_MEM_FRACTION=0.85 timeout $1 python3 -m catwalk_jax.bench experiment=blind_rough \
-    --batch-sizes 1024 4096 8192 16384 --ppo-batch-sizes 4096 8192 --env-steps 50 \
+  XLA_PYTHON_CLIENT_MEM_FRACTION=0.85 timeout $seconds python3 -m catwalk_jax.bench \
+    experiment=blind_rough --batch-sizes 1024 4096 8192 16384 \
+    --ppo-batch-sizes ${@:-4096 8192} --env-steps 50 \
     --ppo-iterations 3 --brax-batch 4096 --out $C/bench.json > $C/bench.log 2>&1
   note "bench exit $?"
 }
 
-if [ $PLAN = rough20 ]; then
+if [ $PLAN = rough_vision ]; then
+  train blind_rough 16 0.42 ppo.num_envs=8192 &
+  rough=$!
+  sleep 45  # stagger the compiles
+  train vision_rough 15 0.42 ppo.num_envs=3072 &
+  vision=$!
+  wait $rough $vision  # not a bare `wait`: the nvidia-smi logger never ends
+  bench_rough 360 4096 16384
+elif [ $PLAN = rough20 ]; then
   train blind_rough 18 0.85 ppo.num_envs=8192
   bench_rough 420
 else
@@ -69,8 +84,8 @@ else
 fi
 
 note "bench vision_rough"
-XLA_PYTHON_CLIENT_MEM_FRACTION=0.85 timeout 200 python3 -m catwalk_jax.bench experiment=vision_rough \
-  --batch-sizes 1024 4096 --ppo-batch-sizes 1024 --env-steps 20 --ppo-iterations 1 \
+XLA_PYTHON_CLIENT_MEM_FRACTION=0.85 timeout 150 python3 -m catwalk_jax.bench experiment=vision_rough \
+  --batch-sizes 1024 3072 --ppo-batch-sizes 3072 --env-steps 20 --ppo-iterations 1 \
   --brax-batch 0 --out $C/bench_vision.json > $C/bench_vision.log 2>&1
 note "bench vision exit $?"
 kill $UTIL_PID 2>/dev/null

@@ -141,6 +141,24 @@ def _sample_command(key: jax.Array, params: EnvParams) -> jax.Array:
     return jnp.where(standing, jnp.zeros(3), cmd)
 
 
+def _sample_heading(key: jax.Array, command: jax.Array) -> jax.Array:
+    """[] target heading U(-pi, pi) for a heading command; NaN for a standing (zero) one."""
+    heading = jax.random.uniform(key, (), minval=-jnp.pi, maxval=jnp.pi)
+    return jnp.where(jnp.all(command == 0.0), jnp.nan, heading)
+
+
+def _steer(params: EnvParams, command: jax.Array, heading, qpos: jax.Array) -> jax.Array:
+    """`command` with its yaw rate steering towards `heading` (when heading commands are on):
+    clip(stiffness * wrap(heading - yaw), yaw-rate range); a standing command stays zero."""
+    if heading is None:
+        return command
+    yaw = sensing.quat_to_rpy(qpos[3:7])[2]
+    error = jnp.arctan2(jnp.sin(heading - yaw), jnp.cos(heading - yaw))
+    lo, hi = params.command_ranges[2, 0], params.command_ranges[2, 1]
+    yaw_rate = jnp.clip(params.static.cfg.commands.heading_stiffness * error, lo, hi)
+    return command.at[2].set(jnp.where(jnp.isnan(heading), command[2], yaw_rate))
+
+
 def _spawn(params: EnvParams, key: jax.Array, origin: jax.Array):
     """qpos [19], qvel [18] around `origin`: random xy offset and yaw, feet above the ground."""
     st = params.static
@@ -202,6 +220,10 @@ def _new_episode(params: EnvParams, key, level, column, forward: bool, base=None
     if forward:
         data = mjx.forward(_episode_model(params, rand), data)
     command = _sample_command(key_cmd, params)
+    heading = None
+    if st.cfg.commands.heading_command:
+        heading = _sample_heading(jax.random.fold_in(key_cmd, 1), command)
+        command = _steer(params, command, heading, qpos)
     zeros12, zero_i = jnp.zeros(12), jnp.zeros((), jnp.int32)
     extras = _extras(params, jnp.zeros(4, bool), jnp.zeros(4), rand)
     obs = _observe(params, qpos, qvel, command, zeros12, _scan(params, qpos), extras, key_obs)
@@ -213,6 +235,7 @@ def _new_episode(params: EnvParams, key, level, column, forward: bool, base=None
         last_contact=jnp.zeros(4, bool), level=level, column=column, origin=origin,
         commanded_distance=jnp.zeros(()), step_count=zero_i, next_push=next_push, rand=rand,
         key=key, metrics=_zero_metrics(level, st.num_levels), signals=Signals.zeros(),
+        heading=heading,
     )  # fmt: skip
 
 
@@ -385,6 +408,11 @@ def step(params: EnvParams, state: EnvState, action: jax.Array) -> EnvState:
     distance_so_far = state.commanded_distance + jnp.linalg.norm(state.command[:2]) * cfg.control_dt
     resample = step_count % st.resample_steps == 0
     command = jnp.where(resample, _sample_command(key_cmd, params), state.command)
+    heading = state.heading
+    if heading is not None:
+        heading = jnp.where(resample, _sample_heading(jax.random.fold_in(key_cmd, 1), command),
+                            heading)  # fmt: skip
+        command = _steer(params, command, heading, qpos)
 
     # FEET: contact filtered over two steps, air time since lift-off (legged_gym).
     air_time = (state.feet_air_time + cfg.control_dt) * ~(signals.foot_contact | state.last_contact)
@@ -398,6 +426,7 @@ def step(params: EnvParams, state: EnvState, action: jax.Array) -> EnvState:
         last_last_action=state.last_action, feet_air_time=air_time,
         last_contact=signals.foot_contact, commanded_distance=distance_so_far,
         step_count=step_count, next_push=next_push, key=key, metrics=metrics, signals=signals,
+        heading=heading,
     )  # fmt: skip
 
     # AUTO-RESET: a fresh episode on the updated level, same column.

@@ -47,6 +47,13 @@ class CommandConfig:
     resample_s: float = 10.0
     standing_share: float = 0.1  # share of zero commands
     min_lin_vel: float = 0.2  # xy commands with a smaller norm are set to zero (legged_gym)
+    # Heading commands (legged_gym's rough-terrain default): a target heading U(-pi, pi) is
+    # sampled with each command and the yaw-rate command becomes, at every step,
+    # clip(heading_stiffness * wrap(target - yaw), yaw_rate). Robots then walk straight lines,
+    # which the distance-based terrain curriculum needs: a sampled yaw rate of 0.5 rad/s at
+    # 0.7 m/s traces a circle of 1.4 m radius that never leaves its tile.
+    heading_command: bool = False
+    heading_stiffness: float = 0.5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -111,6 +118,8 @@ class EnvConfig:
         return dataclasses.replace(
             self, noise=dataclasses.replace(self.noise, level=0.0), randomization=no_dr,
             depth=None if self.depth is None else self.depth.evaluation(),
+            # evaluation holds the commanded yaw rate fixed
+            commands=dataclasses.replace(self.commands, heading_command=False),
         )  # fmt: skip
 
     def validate(self) -> EnvConfig:
@@ -131,6 +140,7 @@ class EnvConfig:
             (self.kp >= 0 and self.kd >= 0, "kp and kd must be >= 0"),
             (self.commands.resample_s > 0, "commands.resample_s must be > 0"),
             (0.0 <= self.commands.standing_share <= 1.0, "commands.standing_share in [0, 1]"),
+            (self.commands.heading_stiffness > 0, "commands.heading_stiffness must be > 0"),
             (self.max_init_level >= 0, "max_init_level must be >= 0"),
             (self.scan_clip[0] < self.scan_clip[1], "scan_clip must be (low, high)"),
             (-1.0 <= self.tilt_gravity_z <= 1.0, "tilt_gravity_z in [-1, 1]"),
@@ -218,6 +228,8 @@ class EnvState:
       signals: Signals of the last step.
       camera: depth.CameraState of the depth camera (frames [latency + 1, H, W]); None when
         blind, so the blind state has no extra leaves.
+      heading: [] target heading (rad, world yaw) of a heading command, NaN for a standing
+        command; None unless `commands.heading_command`.
     """
 
     data: mjx.Data
@@ -242,3 +254,4 @@ class EnvState:
     metrics: dict[str, jax.Array]
     signals: Signals
     camera: Any = None
+    heading: Any = None

@@ -4,5 +4,8 @@ chunk_iterations: 25
 checkpoint_every: 250
 terrain:
   preset: blind_rough
+env:
+  commands:
+    heading_command: true   # straight paths for the distance curriculum (legged_gym)
 ppo:
   num_envs: 4096

@@ -9,6 +9,8 @@ checkpoint_every: 250
 terrain:
   preset: vision_rough
 env:
+  commands:
+    heading_command: true   # straight paths for the distance curriculum (legged_gym)
   reward_weights:
     tracking_lin_vel: 13.5
     tracking_ang_vel: 4.5

@@ -311,3 +311,40 @@ def test_upper_level_share_counts_the_top_30_percent_of_rows(state0):
     # 2 levels: only the top row is "upper"; the reset state logs it per env
     np.testing.assert_array_equal(state0.metrics["terrain/upper_share"],
                                   (state0.level >= 1).astype(np.float32))
+
+
+def _yaw_qpos(yaw: float) -> jax.Array:
+    return jnp.zeros(19).at[3].set(np.cos(yaw / 2)).at[6].set(np.sin(yaw / 2))
+
+
+def test_heading_commands_steer_the_yaw_rate_towards_the_target(env):
+    command = jnp.array([0.5, 0.0, 0.9])
+    steer = lambda heading, yaw: go1_env._steer(env.params, command, heading, _yaw_qpos(yaw))  # noqa: E731
+    # 0.5 * (heading - yaw), wrapped to (-pi, pi]: 3.0 - (-3.0) is -0.283 rad, not 6 rad.
+    np.testing.assert_allclose(steer(jnp.float32(1.0), 0.6), [0.5, 0.0, 0.2], atol=1e-5)
+    np.testing.assert_allclose(steer(jnp.float32(3.0), -3.0)[2], 0.5 * (6.0 - 2 * np.pi),
+                               atol=1e-5)  # fmt: skip
+    assert float(steer(jnp.float32(-3.0), 0.0)[2]) == -1.0  # clipped to the yaw-rate range
+    np.testing.assert_array_equal(steer(jnp.float32(jnp.nan), 0.3), command)  # standing: as is
+    assert go1_env._steer(env.params, command, None, _yaw_qpos(0.3)) is command
+    keys = jax.random.split(jax.random.key(2), 500)
+    cmds = jax.vmap(go1_env._sample_command, in_axes=(0, None))(keys, env.params)
+    headings = np.asarray(jax.vmap(go1_env._sample_heading)(keys, cmds))
+    standing = np.all(np.asarray(cmds) == 0.0, axis=1)
+    assert np.all(np.isnan(headings) == standing) and standing.any()
+    assert np.all(np.abs(headings[~standing]) <= np.pi)
+
+
+def test_heading_mode_carries_a_heading_and_is_off_in_evaluation(env):
+    commands = dataclasses.replace(env.cfg.commands, heading_command=True)
+    cfg = dataclasses.replace(env.cfg, commands=commands)
+    assert not cfg.evaluation().commands.heading_command
+    other = go1_env.make_env(cfg, env.terrain_cfg, jax.random.key(0), terrain_map=env.terrain)
+    state = jax.jit(go1_env.reset)(other.params, jax.random.key(3))
+    expected = go1_env._steer(other.params, state.command, state.heading, state.data.qpos)
+    np.testing.assert_allclose(state.command, expected, atol=1e-6)
+    out = jax.eval_shape(go1_env.step, other.params, state, jnp.zeros(12))
+    assert out.heading.shape == () and env.cfg.commands.heading_command is False
+    with pytest.raises(ValueError, match="heading_stiffness"):
+        dataclasses.replace(cfg, commands=dataclasses.replace(commands, heading_stiffness=0.0)
+                            ).validate()  # fmt: skip
