@@ -23,7 +23,8 @@ if [ "${1:-}" = start ]; then
     *) echo "error: plan '$PLAN' unknown; allowed: blind4, rough20, rough_vision" >&2; exit 2;; esac
   mkdir -p $C && rm -rf $C/src && mkdir $C/src
   cp -r catwalk_jax experiments benchmarks pyproject.toml $C/src/
-  git rev-parse HEAD > $C/commit.txt 2>/dev/null || true
+  # A snapshot made by `git archive` carries its commit in COMMIT (there is no .git there).
+  { git rev-parse HEAD 2>/dev/null || cat COMMIT 2>/dev/null; } > $C/commit.txt
   git status --short > $C/git_status.txt 2>/dev/null || true
   setsid nohup bash $C/src/benchmarks/gpu_campaign.sh run $PLAN > $C/driver.log 2>&1 < /dev/null &
   sleep 2; echo "campaign $PLAN started (pid $!)"; exit 0
