@@ -11,7 +11,7 @@
 # PLAN rough20: blind_rough alone for 18 min (the 20-minute curriculum target), the
 # benchmark with brax's PPO, then the vision benchmark.
 # PLAN rough_vision (2026-12-14, second lease): blind_rough (8192 envs, heading commands) and
-# vision_rough (3072 envs, the paper's ~3000) side by side for 16 / 15 min, then the benchmark
+# vision_rough (3072 envs, the paper's ~3000) side by side for 14 / 13 min, then the benchmark
 # with brax's PPO and PPO at 16,384 envs alone, then the vision benchmark alone.
 # Order = priority: a lease may end early.
 # Expects PYTHONPATH to hold the carried wheels (see ../shared/device/wheels.sh).
@@ -62,13 +62,13 @@ bench_rough() {  # seconds [ppo batch sizes]
 }
 
 if [ $PLAN = rough_vision ]; then
-  train blind_rough 16 0.42 ppo.num_envs=8192 &
+  train blind_rough 14 0.42 ppo.num_envs=8192 &
   rough=$!
   sleep 45  # stagger the compiles
-  train vision_rough 15 0.42 ppo.num_envs=3072 &
+  train vision_rough 13 0.42 ppo.num_envs=3072 &
   vision=$!
   wait $rough $vision  # not a bare `wait`: the nvidia-smi logger never ends
-  bench_rough 360 4096 16384
+  bench_rough 330 4096 16384
 elif [ $PLAN = rough20 ]; then
   train blind_rough 18 0.85 ppo.num_envs=8192
   bench_rough 420
@@ -85,7 +85,7 @@ else
 fi
 
 note "bench vision_rough"
-XLA_PYTHON_CLIENT_MEM_FRACTION=0.85 timeout 150 python3 -m catwalk_jax.bench experiment=vision_rough \
+XLA_PYTHON_CLIENT_MEM_FRACTION=0.85 timeout 120 python3 -m catwalk_jax.bench experiment=vision_rough \
   --batch-sizes 1024 3072 --ppo-batch-sizes 3072 --env-steps 20 --ppo-iterations 1 \
   --brax-batch 0 --out $C/bench_vision.json > $C/bench_vision.log 2>&1
 note "bench vision exit $?"
