@@ -11,7 +11,7 @@
 # PLAN rough20: blind_rough alone for 18 min (the 20-minute curriculum target), the
 # benchmark with brax's PPO, then the vision benchmark.
 # PLAN rough_vision (2026-12-14, second lease): blind_rough (8192 envs, heading commands) and
-# vision_rough (3072 envs, the paper's ~3000) side by side for 14 / 13 min, then the benchmark
+# vision_rough (3072 envs, the paper's ~3000) side by side for 14 / 13 min ($ROUGH_MIN / $VISION_MIN), then the benchmark
 # with brax's PPO and PPO at 16,384 envs alone, then the vision benchmark alone.
 # Order = priority: a lease may end early.
 # Expects PYTHONPATH to hold the carried wheels (see ../shared/device/wheels.sh).
@@ -26,7 +26,8 @@ if [ "${1:-}" = start ]; then
   # A snapshot made by `git archive` carries its commit in COMMIT (there is no .git there).
   { git rev-parse HEAD 2>/dev/null || cat COMMIT 2>/dev/null; } > $C/commit.txt
   git status --short > $C/git_status.txt 2>/dev/null || true
-  setsid nohup bash $C/src/benchmarks/gpu_campaign.sh run $PLAN > $C/driver.log 2>&1 < /dev/null &
+  setsid nohup env ROUGH_MIN=${ROUGH_MIN:-14} VISION_MIN=${VISION_MIN:-13} \
+    bash $C/src/benchmarks/gpu_campaign.sh run $PLAN > $C/driver.log 2>&1 < /dev/null &
   sleep 2; echo "campaign $PLAN started (pid $!)"; exit 0
 fi
 
@@ -62,10 +63,10 @@ bench_rough() {  # seconds [ppo batch sizes]
 }
 
 if [ $PLAN = rough_vision ]; then
-  train blind_rough 14 0.42 ppo.num_envs=8192 &
+  train blind_rough ${ROUGH_MIN:-14} 0.42 ppo.num_envs=8192 &
   rough=$!
   sleep 45  # stagger the compiles
-  train vision_rough 13 0.42 ppo.num_envs=3072 &
+  train vision_rough ${VISION_MIN:-13} 0.42 ppo.num_envs=3072 &
   vision=$!
   wait $rough $vision  # not a bare `wait`: the nvidia-smi logger never ends
   bench_rough 330 4096 16384
