@@ -17,8 +17,10 @@ first), facing +x. Noise, domain randomization and pushes are off unless switche
 Writes metrics.json (per policy: gait scalars, falls by cause, per terrain type and per
 command; the sweep's success per type and level), report.md (comparison table, pictures),
 the PNGs (footfall and foot trajectories per policy; base height, symmetry, gait shares
-shared) and NAME.mp4 per policy (episode 0, 480x360, 25 fps). Bad input: a one-line error
-and exit code 2, before any folder is touched; a non-empty `out` needs overwrite=true.
+shared) and NAME.mp4 per policy (episode 0, 480x360, 25 fps). A policy with a depth camera
+also gets NAME_depth.png (8 depth frames over episode 0) and the depth view as the video's
+inset (evaluate_vision.py). Bad input: a one-line error and exit code 2, before any folder
+is touched; a non-empty `out` needs overwrite=true.
 """
 
 from __future__ import annotations
@@ -203,7 +205,8 @@ def _evaluate_policy(name, path, policy, env, settings, columns, level, terrain_
     }  # fmt: skip
     types = terrain_lib.column_names(terrain_cfg)
     entry = {
-        "path": str(path), "experiment": policy.meta.get("experiment"),
+        "path": str(path), "network": policy.meta.get("network", "mlp"),
+        "experiment": policy.meta.get("experiment"),
         "trained_terrain": policy.meta.get("terrain_preset"),
         "iterations": policy.meta.get("iterations"),
         "scalars": gait.json_safe(report.scalars), "ends": rollout.end_causes(trace),
@@ -318,7 +321,7 @@ def _settings_json(settings: EvalSettings, terrain_cfg, level: int) -> dict:
 
 def _video(path, name, trace, env, record, settings) -> dict:
     """MP4 of episode 0 (until its first end, at most video_seconds) and a still frame."""
-    from catwalk_jax import rollout, video
+    from catwalk_jax import evaluate_vision, rollout, video
 
     end = int(rollout.episode_ends(trace)[2][0])  # a done step's qpos is the next spawn
     steps = max(1, min(end, round(settings.video_seconds / record.dt)))
@@ -329,6 +332,7 @@ def _video(path, name, trace, env, record, settings) -> dict:
     width, height = VIDEO_SIZE
     model = rollout.render_model(env, qpos[:, :2])
     frames = video.render_frames(model, qpos, width=width, height=height, labels=labels)
+    frames = evaluate_vision.with_depth_inset(frames, trace, env, steps, VIDEO_EVERY)
     fps = 1.0 / (record.dt * VIDEO_EVERY)
     video.write_video(path / f"{name}.mp4", frames, fps=fps)
     video.save_frame(path / f"{name}_frame.png", frames[min(len(frames) - 1, int(2 * fps))])
@@ -392,7 +396,7 @@ def _to_json(x):
 
 def write_outputs(out, metrics, records, reports, traces, envs, settings) -> list[pathlib.Path]:
     """Plots, videos, metrics.json and report.md into `out`; returns the files written."""
-    from catwalk_jax import plots, video
+    from catwalk_jax import evaluate_vision, plots, video
 
     t0 = time.time()
     start = 2.0 if settings.seconds >= 4.0 else 0.0  # skip the start from standing
@@ -409,13 +413,16 @@ def write_outputs(out, metrics, records, reports, traces, envs, settings) -> lis
         shared = [plots.plot_base_height(records, out / "base_height.png", target=target),
                   plots.plot_symmetry(scalars, out / "symmetry.png"),
                   plots.plot_gait_shares(scalars, out / "gait_shares.png")]  # fmt: skip
-    files = footfall + trajectories + shared
+    strips = evaluate_vision.depth_strips(out, traces, envs)  # camera policies only
+    files = footfall + trajectories + shared + strips
     md = lambda paths: [f"![{p.stem}]({p.name})" for p in paths]  # noqa: E731
     images = {
         f"Footfall diagrams (episode 0, from {start:g} s)": md(footfall),
         f"Foot trajectories (episode 0, from {start:g} s)": md(trajectories),
         "Base height, symmetry, gait classes": md(shared),
     }
+    if strips:
+        images["What the camera sees (episode 0)"] = md(strips)
     if settings.video:
         try:
             videos = []

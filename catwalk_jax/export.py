@@ -1,9 +1,18 @@
 """Export a trained actor to one self-contained `policy.npz` (read by deploy.py, numpy only).
 
+    python -m catwalk_jax.export RUN_DIR [--out PATH] [--seed K] [--step N] [--overwrite]
+
+writes RUN_DIR/policy.npz (or PATH) from the run's orbax checkpoint (the latest, or step N)
+and config.yaml, e.g. for a run trained elsewhere; the train script exports at its end anyway.
+Bad input: a one-line error and exit code 2, before anything is written; an existing output
+file is only replaced with --overwrite.
+
 Why `.npz` with a JSON header rather than ONNX: it needs nothing but numpy on the robot
 side, it round-trips exactly (float32 weights as trained), and a person can read the header
-with one line of Python. The network is a plain MLP, so any runtime can rebuild it from the
-`layer{i}_w/b` arrays; see deploy.py for the format.
+with one line of Python. Feed-forward actors are plain MLPs (`layer{i}_w/b`); the recurrent
+vision actor (CNN + GRU, `PPOConfig.vision`) is stored as its flax parameters by path
+(`actor/gru/ir/kernel`, ...), without the estimator, which acting never reads. deploy.py's
+docstring documents both layouts and the inference equations.
 """
 
 from __future__ import annotations
@@ -13,6 +22,9 @@ import json
 import os
 import re
 import subprocess
+import sys
+import tempfile
+from collections.abc import Mapping
 from typing import Any
 
 import jax
@@ -21,6 +33,7 @@ import numpy as np
 from catwalk_jax import deploy
 from catwalk_jax import model as go1
 
+EXIT_USAGE = 2
 OBS_LAYOUT = (
     ("base_lin_vel", 3, "m/s, body frame"),
     ("base_ang_vel", 3, "rad/s, body frame (gyro)"),
@@ -30,10 +43,18 @@ OBS_LAYOUT = (
     ("joint_vel", 12, "rad/s"),
     ("previous_action", 12, "previous step's action, clipped to +-action_clip"),
 )
+# Parameters of the vision actor that acting never reads (the estimator predicts privileged
+# quantities for an auxiliary loss only).
+NOT_EXPORTED = ("estimator",)
 
 
 class RecurrentExportError(NotImplementedError):
-    """The policy is recurrent (CNN + GRU, `PPOConfig.vision`): policy.npz holds MLPs only."""
+    """A recurrent actor whose parameters do not fit the network its config describes, so
+    deploy.py could not rebuild it (train.py then keeps the checkpoint and prints a note)."""
+
+
+class ExportError(ValueError):
+    """A user mistake exporting from a run folder; its message is one line."""
 
 
 def _git_commit() -> str | None:
@@ -51,7 +72,7 @@ def _dense_layers(actor_params: Any, std_mode: str) -> list[tuple[np.ndarray, np
     With std_mode "state_dependent" the last layer outputs [mean | raw std]; only the mean's
     half is exported (the deterministic policy never reads the std).
     """
-    tree = actor_params["params"] if "params" in actor_params else actor_params
+    tree = actor_params.get("params", actor_params)
     mlp = tree["MLP_0"]
     names = sorted((k for k in mlp if k.startswith("Dense_")),
                    key=lambda k: int(re.sub(r"\D", "", k)))
@@ -63,32 +84,39 @@ def _dense_layers(actor_params: Any, std_mode: str) -> list[tuple[np.ndarray, np
     return layers
 
 
-def export_policy(path: str, actor_params: Any, policy_stats: Any, env_cfg, ppo_cfg,
-                  extra_meta: dict | None = None) -> dict:
-    """Write `policy.npz` for a feed-forward GaussianActor (networks.make_mlp_actor).
+def vision_actor_arrays(actor_params: Any) -> dict[str, np.ndarray]:
+    """{"actor/<flax path>": float32 array} of a VisionActor's params, estimator left out.
 
-    Args:
-      path: output file.
-      actor_params: the actor's flax params (`TrainState.params.actor`, one seed).
-      policy_stats: the actor's normalizer RunningStats (mean [P], var [P]).
-      env_cfg, ppo_cfg: the EnvConfig and PPOConfig it was trained with.
-      extra_meta: more JSON-able header fields (experiment, iterations, ...).
-    Returns:
-      the metadata dict written into the header.
+    actor_params: `TrainState.params.actor` of one seed ({"params": {...}} or the inner dict).
     """
-    if getattr(ppo_cfg, "vision", None) is not None:
-        raise RecurrentExportError("export: recurrent vision policies (ppo.vision) cannot be "
-                                   "written as policy.npz yet; keep the checkpoint instead")
-    actor_params = jax.device_get(actor_params)
-    if ppo_cfg.std_mode not in ("log", "state_dependent"):
-        raise ValueError(f"export: unknown std_mode {ppo_cfg.std_mode!r}")
-    layers = _dense_layers(actor_params, ppo_cfg.std_mode)
+    tree = actor_params.get("params", actor_params)
+
+    def walk(node: Mapping, path: str):
+        for key, value in node.items():
+            if isinstance(value, Mapping):
+                yield from walk(value, f"{path}{key}/")
+            else:
+                yield f"{path}{key}", np.asarray(value, np.float32)
+
+    return {name: x for name, x in walk(tree, deploy.ACTOR_PREFIX)
+            if name[len(deploy.ACTOR_PREFIX):].split("/")[0] not in NOT_EXPORTED}  # fmt: skip
+
+
+def _normalizer_arrays(policy_stats: Any, ppo_cfg) -> dict[str, np.ndarray]:
+    """obs_mean, obs_std [P] and obs_eps: (obs - mean) / (std + eps) is what the actor read
+    (an un-normalized actor: mean 0 and std + eps = 1, the identity)."""
     mean = np.asarray(jax.device_get(policy_stats.mean), np.float32)
     std = np.sqrt(np.maximum(np.asarray(jax.device_get(policy_stats.var), np.float32), 0.0))
     if not ppo_cfg.normalize_policy_obs:
         mean, std = np.zeros_like(mean), np.ones_like(std) - ppo_cfg.normalizer_eps
+    return {"obs_mean": mean, "obs_std": std,
+            "obs_eps": np.asarray(ppo_cfg.normalizer_eps, np.float32)}  # fmt: skip
+
+
+def _robot_meta(env_cfg, ppo_cfg) -> dict:
+    """The header fields every policy file has: observation, action, robot, provenance."""
     c = env_cfg.commands
-    meta = {
+    return {
         "format": deploy.FORMAT,
         "version": deploy.FORMAT_VERSION,
         "obs_layout": [{"name": n, "size": s, "units": u} for n, s, u in OBS_LAYOUT],
@@ -104,29 +132,116 @@ def export_policy(path: str, actor_params: Any, policy_stats: Any, env_cfg, ppo_
         "command_ranges": {"lin_vel_x": list(c.lin_vel_x), "lin_vel_y": list(c.lin_vel_y),
                            "yaw_rate": list(c.yaw_rate)},
         "activation": ppo_cfg.activation,
+        "obs_clip": float(env_cfg.obs_clip),
+        "obs_normalized": bool(ppo_cfg.normalize_policy_obs),
+    }
+
+
+def _provenance(env_cfg) -> dict:
+    return {"project": "catwalk_jax", "commit": _git_commit(),
+            "env_config": json.loads(json.dumps(dataclasses.asdict(env_cfg), default=str))}
+
+
+def _mlp_file(actor_params, ppo_cfg) -> tuple[dict, dict[str, np.ndarray]]:
+    """Network header fields and layer arrays of a feed-forward GaussianActor."""
+    if ppo_cfg.std_mode not in ("log", "state_dependent"):
+        raise ValueError(f"export: unknown std_mode {ppo_cfg.std_mode!r}")
+    layers = _dense_layers(actor_params, ppo_cfg.std_mode)
+    meta = {
+        "network": "mlp",
         "num_layers": len(layers),
         "obs_size": int(layers[0][0].shape[0]),
         "action_size": int(layers[-1][0].shape[1]),
         "hidden_sizes": [int(w.shape[1]) for w, _ in layers[:-1]],
-        "obs_clip": float(env_cfg.obs_clip),
-        "obs_normalized": bool(ppo_cfg.normalize_policy_obs),
         "recurrent": False,
-        "project": "catwalk_jax",
-        "commit": _git_commit(),
-        "env_config": json.loads(json.dumps(dataclasses.asdict(env_cfg), default=str)),
-        **(extra_meta or {}),
     }
-    arrays = {"meta": np.frombuffer(json.dumps(meta).encode("utf-8"), np.uint8),
-              "obs_mean": mean, "obs_std": std,
-              "obs_eps": np.asarray(ppo_cfg.normalizer_eps, np.float32)}
+    arrays = {}
     for i, (w, b) in enumerate(layers):
         arrays[f"layer{i}_w"], arrays[f"layer{i}_b"] = w.astype(np.float32), b.astype(np.float32)
-    with open(path, "wb") as f:
-        np.savez(f, **arrays)
+    return meta, arrays
+
+
+def _vision_file(actor_params, env_cfg, ppo_cfg,
+                 obs_size: int) -> tuple[dict, dict[str, np.ndarray]]:
+    """Network header fields and parameter arrays of a VisionActor (networks_vision.py).
+
+    Raises RecurrentExportError when the params are not the network the config describes.
+    """
+    arrays = vision_actor_arrays(actor_params)
+    v = ppo_cfg.vision
+    use_depth = any(k.startswith(f"{deploy.ACTOR_PREFIX}encoder/") for k in arrays)
+    if use_depth and env_cfg.depth is None:
+        raise RecurrentExportError("export: the actor has a depth encoder but env.depth is None")
+    log_std = arrays.get(f"{deploy.ACTOR_PREFIX}log_std")
+    fields = {name: getattr(v, name) for name in deploy.VISION_FIELDS}
+    meta = {
+        "network": "vision_gru",
+        "recurrent": True,
+        "vision": {k: list(x) if isinstance(x, tuple) else x for k, x in fields.items()},
+        "conv_padding": "SAME",
+        "conv_kernel_layout": "HWIO",
+        "gru_size": int(v.gru_size),
+        "use_depth": use_depth,
+        "depth_shape": [env_cfg.depth.height, env_cfg.depth.width] if use_depth else [],
+        "obs_size": int(obs_size),
+        "action_size": len(go1.JOINT_NAMES) if log_std is None else int(log_std.shape[0]),
+    }
+    want = deploy.vision_param_shapes(meta)
+    got = {k: tuple(x.shape) for k, x in arrays.items()}
+    if got != want:
+        wrong = sorted(set(got) ^ set(want)) or [k for k in want if got[k] != want[k]]
+        raise RecurrentExportError(f"export: the vision actor's params do not fit "
+                                   f"ppo.vision ({wrong[0]}: {got.get(wrong[0])} vs "
+                                   f"{want.get(wrong[0])})")  # fmt: skip
+    meta["actor_arrays"] = sorted(arrays)
+    return meta, arrays
+
+
+def _write_npz(path: str, arrays: dict[str, np.ndarray]) -> None:
+    """Write the archive next to `path`, then rename: a failed export leaves no broken file."""
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=".policy-", suffix=".npz", dir=folder)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+def export_policy(path: str, actor_params: Any, policy_stats: Any, env_cfg, ppo_cfg,
+                  extra_meta: dict | None = None) -> dict:
+    """Write `policy.npz` for the config's actor: the MLP GaussianActor or, with
+    `ppo_cfg.vision`, the recurrent VisionActor (format: deploy.py).
+
+    Args:
+      path: output file.
+      actor_params: the actor's flax params (`TrainState.params.actor`, one seed).
+      policy_stats: the actor's normalizer RunningStats (mean [P], var [P]).
+      env_cfg, ppo_cfg: the EnvConfig and PPOConfig it was trained with.
+      extra_meta: more JSON-able header fields (experiment, iterations, ...).
+    Returns:
+      the metadata dict written into the header.
+    """
+    actor_params = jax.device_get(actor_params)
+    normalizer = _normalizer_arrays(policy_stats, ppo_cfg)
+    if getattr(ppo_cfg, "vision", None) is None:
+        network_meta, weights = _mlp_file(actor_params, ppo_cfg)
+    else:
+        network_meta, weights = _vision_file(actor_params, env_cfg, ppo_cfg,
+                                             normalizer["obs_mean"].shape[0])  # fmt: skip
+    meta = {**_robot_meta(env_cfg, ppo_cfg), **network_meta, **_provenance(env_cfg),
+            **(extra_meta or {})}  # fmt: skip
+    arrays = {"meta": np.frombuffer(json.dumps(meta).encode("utf-8"), np.uint8), **normalizer,
+              **weights}  # fmt: skip
+    _write_npz(path, arrays)
     return meta
 
 
-def export_from_train_state(trainer, state, path: str, seed_index: int = 0) -> dict:
+def export_from_train_state(trainer, state, path: str, seed_index: int = 0,
+                            extra_meta: dict | None = None) -> dict:
     """Export seed `seed_index` of a (possibly seed-batched) TrainState."""
     resolved = trainer.resolved
     params, stats = state.params.actor, state.normalizer.policy
@@ -135,5 +250,116 @@ def export_from_train_state(trainer, state, path: str, seed_index: int = 0) -> d
     if resolved.train.num_seeds > 1:
         params, stats = jax.tree.map(lambda x: x[seed_index], (params, stats))
     extra = {"experiment": resolved.train.experiment, "iterations": int(np.max(state.iteration)),
-             "terrain_preset": resolved.train.terrain.preset}
+             "terrain_preset": resolved.train.terrain.preset, **(extra_meta or {})}
     return export_policy(path, params, stats, resolved.env, resolved.ppo, extra)
+
+
+# ---------------------------------------------------------------------------------------------
+# From a run folder (config.yaml + checkpoints/), e.g. one trained on another machine.
+
+
+def _check_run_dir(run_dir: str, out: str, overwrite: bool) -> str:
+    """One-line ExportError for a folder that is not a finished run or an output in the way;
+    returns the checkpoint folder."""
+    from catwalk_jax import checkpoint as ckpt
+
+    if not os.path.isdir(run_dir):
+        raise ExportError(f"{run_dir!r} is not a folder")
+    if not os.path.isfile(os.path.join(run_dir, "config.yaml")):
+        raise ExportError(f"{run_dir!r} is not a run folder (no config.yaml)")
+    ckpt_dir = os.path.join(run_dir, "checkpoints")
+    if ckpt.latest_step(ckpt_dir) is None:
+        raise ExportError(f"{run_dir!r} has no checkpoint in {ckpt_dir}")
+    if os.path.exists(out) and not overwrite:
+        raise ExportError(f"{out!r} exists; pass --overwrite to replace it or --out for another")
+    if not os.path.isdir(os.path.dirname(os.path.abspath(out))):
+        raise ExportError(f"--out {out!r}: its folder does not exist")
+    return ckpt_dir
+
+
+def export_from_run_dir(run_dir: str, out: str | None = None, seed_index: int = 0,
+                        step: int | None = None, overwrite: bool = False) -> tuple[str, dict]:
+    """Rebuild the run's TrainState from its config.yaml and checkpoint, then export it.
+
+    The state's structure comes from `jax.eval_shape` of the run's init (as a resumed run
+    restores it), so nothing is compiled. Returns (path written, header). Raises ExportError,
+    config.ConfigError or checkpoint.CheckpointError (one line) before anything is written.
+    """
+    from catwalk_jax import checkpoint as ckpt
+    from catwalk_jax import config as config_lib
+    from catwalk_jax import train as train_lib
+
+    out = out or os.path.join(run_dir, "policy.npz")
+    ckpt_dir = _check_run_dir(run_dir, out, overwrite)
+    try:
+        resolved = config_lib.resolve(config_lib.load_run_config(run_dir))
+    except config_lib.ConfigError as err:
+        raise ExportError(f"{run_dir}/config.yaml: {err}") from None
+    if not 0 <= seed_index < resolved.train.num_seeds:
+        raise ExportError(f"--seed {seed_index}: the run has seeds "
+                          f"0..{resolved.train.num_seeds - 1}")
+    trainer = train_lib.build(resolved)
+    abstract = jax.eval_shape(trainer.init, jax.random.PRNGKey(resolved.train.seed))
+    step, state = ckpt.restore(ckpt_dir, abstract, step)
+    meta = export_from_train_state(trainer, state, out, seed_index,
+                                   {"checkpoint_step": step, "seed_index": seed_index})
+    return out, meta
+
+
+_USAGE = ("usage: python -m catwalk_jax.export RUN_DIR [--out PATH] [--seed K] [--step N] "
+          "[--overwrite]")
+
+
+def parse_args(argv: list[str]) -> dict:
+    """CLI arguments -> export_from_run_dir's keyword arguments. Raises ExportError."""
+    args: dict[str, Any] = {"overwrite": False}
+    options = {"--out": ("out", str), "--seed": ("seed_index", int), "--step": ("step", int)}
+    rest = list(argv)
+    while rest:
+        arg = rest.pop(0)
+        name, sep, value = arg.partition("=")
+        if name in options:
+            if not sep:
+                if not rest:
+                    raise ExportError(f"{name} needs a value; {_USAGE}")
+                value = rest.pop(0)
+            key, kind = options[name]
+            try:
+                args[key] = kind(value)
+            except ValueError:
+                raise ExportError(f"{name} {value!r}: expected an integer") from None
+        elif arg == "--overwrite":
+            args["overwrite"] = True
+        elif arg.startswith("-"):
+            raise ExportError(f"unknown option {arg!r}; {_USAGE}")
+        elif "run_dir" in args:
+            raise ExportError(f"one RUN_DIR only (got {args['run_dir']!r} and {arg!r}); {_USAGE}")
+        else:
+            args["run_dir"] = arg
+    if "run_dir" not in args:
+        raise ExportError(f"no RUN_DIR given; {_USAGE}")
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    from catwalk_jax import checkpoint as ckpt
+    from catwalk_jax import config as config_lib
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if any(a in ("-h", "--help") for a in argv):
+        print(__doc__)
+        return 0
+    try:
+        path, meta = export_from_run_dir(**parse_args(argv))
+    except (ExportError, config_lib.ConfigError, ckpt.CheckpointError,
+            RecurrentExportError) as err:  # fmt: skip
+        print(f"error: {str(err).splitlines()[0] if str(err) else type(err).__name__}",
+              file=sys.stderr)  # fmt: skip
+        return EXIT_USAGE
+    print(f"wrote {path}: {meta['network']} actor, iteration {meta['iterations']} "
+          f"(checkpoint step {meta['checkpoint_step']})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -493,7 +493,10 @@ def load_policy(path: str) -> Policy:
         raise PolicyFileError(f"{path}: no such policy file")
     policy = Policy.load(path)
     if policy.meta.get("recurrent"):
-        raise PolicyFileError(f"{path}: recurrent policies are not supported by play yet")
+        # C MuJoCo cannot render the ray-marched depth camera (depth.py) a vision actor reads.
+        raise PolicyFileError(f"{path}: a recurrent vision policy; play (C MuJoCo) has no depth "
+                              f"camera for it, evaluate it in MJX: python -m catwalk_jax.evaluate "
+                              f"policy={path}")  # fmt: skip
     if tuple(policy.meta["joint_names"]) != go1.JOINT_NAMES or policy.obs_size != 48:
         raise PolicyFileError(f"{path}: not a 48-observation Go1 policy in Unitree joint order")
     return policy

@@ -8,7 +8,11 @@
 
 The actor is the exported MLP rebuilt with jnp (deterministic mean, the frozen normalizer
 applied as in training: (obs - mean) / (std + eps)), so no orbax checkpoint is needed and the
-policy runs inside the same jitted `lax.scan` as the physics. Commands are held fixed for the
+policy runs inside the same jitted `lax.scan` as the physics. A recurrent vision file
+("vision_gru", rollout_vision.py) runs its CNN + GRU in the same scan: the GRU state starts
+at zeros and is zeroed where an episode ends, the depth image is the env's `obs.depth` (the
+eval env is built from the policy's env_config, camera included), and the trace then also
+keeps the depth frames the policy read (`Trace.depth`). Commands are held fixed for the
 whole episode by collapsing each env's command range to its command ([cmd, cmd], no standing
 share, no small-command zeroing): every (re)sample then returns exactly that command.
 """
@@ -28,6 +32,7 @@ from catwalk_jax import deploy
 from catwalk_jax import env as env_lib
 from catwalk_jax import gait
 from catwalk_jax import model as go1
+from catwalk_jax import rollout_vision
 from catwalk_jax import terrain as terrain_lib
 
 ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {
@@ -42,15 +47,37 @@ SPAWN_FOOT_MARGIN = 0.3  # m from the trunk centre to beyond the feet (x +-0.19 
 
 @dataclasses.dataclass(frozen=True)
 class JaxPolicy:
-    """An exported actor: `params` (a pytree of jnp arrays), its activation and metadata."""
+    """An exported actor: `params` (a pytree of jnp arrays), its activation and metadata;
+    `recurrent` describes a vision_gru actor (None: the MLP)."""
 
     params: dict[str, Any]
     activation: str
     meta: dict
+    recurrent: rollout_vision.RecurrentActorSpec | None = None
 
     def act(self, obs: jax.Array) -> jax.Array:
-        """Deterministic action [..., 12] from policy observations [..., 48]."""
+        """Deterministic action [..., 12] from policy observations [..., 48] (MLP only)."""
+        if self.recurrent is not None:
+            raise TypeError("a recurrent policy needs its carry: use JaxPolicy.step")
         return actor_apply(self.activation, self.params, obs)
+
+    def initial_carry(self, batch_shape: tuple[int, ...] = ()) -> Any:
+        """The policy's state at an episode start (() for the MLP, GRU zeros [..., G])."""
+        if self.recurrent is None:
+            return ()
+        return rollout_vision.initial_carry(self.recurrent, batch_shape)
+
+    def step(self, carry: Any, obs) -> tuple[Any, jax.Array]:
+        """(carry, Observation [...]) -> (carry, deterministic action [..., 12])."""
+        return policy_step(self.activation, self.recurrent, self.params, carry, obs)
+
+
+def policy_step(activation: str, recurrent: rollout_vision.RecurrentActorSpec | None,
+                params: dict[str, Any], carry: Any, obs) -> tuple[Any, jax.Array]:
+    """Either actor's step: the MLP reads obs.policy and keeps carry () unchanged."""
+    if recurrent is None:
+        return carry, actor_apply(activation, params, obs.policy)
+    return rollout_vision.act(recurrent, params, carry, obs)
 
 
 def actor_apply(activation: str, params: dict[str, Any], obs: jax.Array) -> jax.Array:
@@ -70,6 +97,8 @@ def actor_apply(activation: str, params: dict[str, Any], obs: jax.Array) -> jax.
 def load_policy(path: str) -> JaxPolicy:
     """Read policy.npz (raises deploy.PolicyFileError on a missing or bad file)."""
     pol = deploy.Policy.load(path)
+    if isinstance(pol, deploy.VisionPolicy):
+        return _load_vision_policy(path, pol)
     if pol.obs_size != env_lib.POLICY_DIM or pol.weights[-1].shape[-1] != 12:
         raise deploy.PolicyFileError(
             f"{path}: actor maps {pol.obs_size} -> {pol.weights[-1].shape[-1]}, "
@@ -83,18 +112,41 @@ def load_policy(path: str) -> JaxPolicy:
     return JaxPolicy(params=params, activation=pol.meta["activation"], meta=pol.meta)
 
 
+def _load_vision_policy(path: str, pol: deploy.VisionPolicy) -> JaxPolicy:
+    sizes = (pol.obs_size, pol.meta["action_size"])
+    if sizes != (env_lib.POLICY_DIM, 12):
+        raise deploy.PolicyFileError(f"{path}: actor maps {sizes[0]} -> {sizes[1]}, the env "
+                                     f"needs {env_lib.POLICY_DIM} -> 12")  # fmt: skip
+    return JaxPolicy(params=rollout_vision.load_params(pol), activation=pol.meta["activation"],
+                     meta=pol.meta, recurrent=rollout_vision.spec_from_meta(pol.meta))
+
+
 # ---------------------------------------------------------------------------------------------
 # The evaluation env.
 
 
+def _optional_dataclass(owner: type, name: str) -> type | None:
+    """The dataclass X of a field annotated `X | None` (e.g. EnvConfig.depth), else None."""
+    try:
+        hint = typing.get_type_hints(owner)[name]
+    except Exception:  # noqa: BLE001  (an annotation that does not evaluate: treat as plain)
+        return None
+    kinds = [t for t in typing.get_args(hint) if dataclasses.is_dataclass(t)]
+    return kinds[0] if len(kinds) == 1 else None
+
+
 def _from_dict(template: Any, values: dict) -> Any:
     """`template` (a dataclass instance) with the fields present in `values` replaced;
-    nested dataclasses recurse, lists become tuples; unknown keys are ignored."""
+    nested dataclasses recurse (also into an optional one whose default is None, from its
+    class defaults), lists become tuples; unknown keys are ignored."""
     changes = {}
     for f in dataclasses.fields(template):
         if f.name not in values:
             continue
         current, new = getattr(template, f.name), values[f.name]
+        if current is None and isinstance(new, dict):
+            kind = _optional_dataclass(type(template), f.name)
+            current = kind() if kind is not None else None
         if dataclasses.is_dataclass(current) and isinstance(new, dict):
             changes[f.name] = _from_dict(current, new)
         elif isinstance(new, list):
@@ -159,6 +211,7 @@ class Trace(typing.NamedTuple):
     added_mass: jax.Array  # [N] trunk mass added by randomization, kg
     column: jax.Array  # [N] int32
     level: jax.Array  # [N] int32
+    depth: Any = None  # [T, N, H, W] depth image each step's action read (camera policies)
 
 
 def _fixed_command(params: env_lib.EnvParams, command: jax.Array) -> env_lib.EnvParams:
@@ -169,46 +222,62 @@ def _fixed_command(params: env_lib.EnvParams, command: jax.Array) -> env_lib.Env
     )  # fmt: skip
 
 
+def episode_params(params: env_lib.EnvParams, command: jax.Array) -> env_lib.EnvParams:
+    """One evaluation episode's params: `command` [3] held fixed, the robot spawning facing +x
+    with all four feet on the tile's flat platform."""
+    on_platform = max(0.0, params.terrain.platform_size / 2 - SPAWN_FOOT_MARGIN)
+    return _fixed_command(params, command).replace(
+        spawn_yaw=jnp.zeros(()), spawn_xy=jnp.minimum(params.spawn_xy, on_platform)
+    )
+
+
 @functools.lru_cache(maxsize=None)
-def make_rollout(activation: str, num_steps: int) -> Callable[..., Trace]:
+def make_rollout(activation: str, num_steps: int,
+                 recurrent: rollout_vision.RecurrentActorSpec | None = None
+                 ) -> Callable[..., Trace]:  # fmt: skip
     """Jitted `run(env_params, policy_params, keys [N], columns [N], levels [N],
     commands [N, 3]) -> Trace` of `num_steps` control steps of N vmapped episodes.
 
-    Cached per (activation, num_steps): policies and envs of equal shapes and static config
-    share one compiled program (the env's static facts are part of the params' treedef).
+    Cached per (activation, num_steps, recurrent): policies and envs of equal shapes and
+    static config share one compiled program (the env's static facts are part of the params'
+    treedef). `recurrent`: a vision actor's spec (None: the MLP); its GRU state starts at
+    zeros, is zeroed where an episode ends, and with a camera the trace keeps `depth`.
     Robots spawn facing +x, at a random xy offset (the env's, at most so much that the feet
     stay on the tile's flat platform: training's offset can put a foot on the first stair).
     """
-    def one_env(params, policy_params, key, column, level, command):
-        # Spawn facing +x with all four feet on the tile's flat platform.
-        on_platform = max(0.0, params.terrain.platform_size / 2 - SPAWN_FOOT_MARGIN)
-        params = _fixed_command(params, command).replace(
-            spawn_yaw=jnp.zeros(()), spawn_xy=jnp.minimum(params.spawn_xy, on_platform)
-        )
-        state = env_lib.reset(params, key, column=column, level=level)
+    records_depth = recurrent is not None and recurrent.use_depth
 
-        def body(state, _):
-            action = actor_apply(activation, policy_params, state.obs.policy)
+    def one_env(params, policy_params, key, column, level, command):
+        params = episode_params(params, command)
+        state = env_lib.reset(params, key, column=column, level=level)
+        carry = () if recurrent is None else rollout_vision.initial_carry(recurrent)
+
+        def body(loop, _):
+            state, carry = loop
+            carry, action = policy_step(activation, recurrent, policy_params, carry, state.obs)
             nxt = env_lib.step(params, state, action)
+            if recurrent is not None:
+                carry = rollout_vision.reset_where(nxt.terminated | nxt.truncated, carry)
             causes = {k: nxt.metrics[k] > 0 for k in env_lib.METRIC_FLAGS}
             # A done env's qpos is already the next episode's spawn; records stop before it.
             out = (nxt.signals, nxt.data.qpos, state.command, nxt.terminated, nxt.truncated,
-                   causes)  # fmt: skip
-            return nxt, out
+                   causes, state.obs.depth if records_depth else None)  # fmt: skip
+            return (nxt, carry), out
 
-        _, (signals, qpos, cmd, term, trunc, causes) = jax.lax.scan(
-            body, state, None, length=num_steps
+        _, (signals, qpos, cmd, term, trunc, causes, depth) = jax.lax.scan(
+            body, (state, carry), None, length=num_steps
         )
-        return signals, qpos, cmd, term, trunc, causes, state.rand.added_mass
+        return signals, qpos, cmd, term, trunc, causes, state.rand.added_mass, depth
 
-    batched = jax.vmap(one_env, in_axes=(None, None, 0, 0, 0, 0), out_axes=(1, 1, 1, 1, 1, 1, 0))
+    batched = jax.vmap(one_env, in_axes=(None, None, 0, 0, 0, 0),
+                       out_axes=(1, 1, 1, 1, 1, 1, 0, 1))  # fmt: skip
 
     @jax.jit
     def run(params, policy_params, keys, columns, levels, commands) -> Trace:
-        signals, qpos, cmd, term, trunc, causes, mass = batched(
+        signals, qpos, cmd, term, trunc, causes, mass, depth = batched(
             params, policy_params, keys, columns, levels, commands
         )
-        return Trace(signals, qpos, cmd, term, trunc, causes, mass, columns, levels)
+        return Trace(signals, qpos, cmd, term, trunc, causes, mass, columns, levels, depth)
 
     return run
 
@@ -233,7 +302,9 @@ def run_episodes(
     columns: np.ndarray, levels: np.ndarray, commands: np.ndarray,
 ) -> Trace:
     """N episodes (one per entry of columns [N], levels [N], commands [N, 3]) on the host."""
-    run = make_rollout(policy.activation, num_steps)
+    if policy.recurrent is not None:
+        rollout_vision.check_env(policy.recurrent, env.cfg.depth)
+    run = make_rollout(policy.activation, num_steps, policy.recurrent)
     keys = jax.random.split(key, len(columns))
     trace = run(env.params, policy.params, keys, jnp.asarray(columns, jnp.int32),
                 jnp.asarray(levels, jnp.int32), jnp.asarray(commands, jnp.float32))  # fmt: skip

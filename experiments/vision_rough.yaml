@@ -2,7 +2,7 @@
 # proprioception through a GRU (recurrent PPO on whole env sequences) and an estimator of the
 # base velocity and the 187-point elevation map, on the mirrored Table II grid (rails, rough,
 # slopes on both sides of the stairs) with the two tracking weights tripled.
-# No policy.npz is exported (recurrent); the checkpoint holds the policy.
+# Exported like the blind policies (policy.npz: CNN + GRU + head, numpy deploy.VisionPolicy).
 iterations: 1500
 chunk_iterations: 25
 checkpoint_every: 250

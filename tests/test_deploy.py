@@ -1,8 +1,8 @@
 """Export and deploy: numpy inference vs the JAX actor, the file format and its errors, the
 observation builder vs the MJX env, and the C MuJoCo play loop.
 
-Recurrent actors: there is none yet (the GRU/depth actor is the vision issue), so export,
-deploy and play are feed-forward only; `test_recurrent_policy_roundtrip` is skipped until then.
+Recurrent vision actors (CNN + GRU): their export, numpy deploy and evaluation are in
+tests/test_vision_export.py; play refuses them (C MuJoCo has no depth camera).
 """
 
 import json
@@ -81,8 +81,9 @@ def test_numpy_inference_matches_jax_actor(tmp_path, activation, std_mode, norma
     assert np.allclose(policy.act(obs[3]), got[3], atol=1e-12)  # unbatched call
 
 
-def test_recurrent_policy_export_is_refused_clearly(tmp_path):
-    """The CNN+GRU vision actor has no policy.npz form yet: export must say so, not write."""
+def test_recurrent_policy_export_refuses_params_that_do_not_fit(tmp_path):
+    """The CNN+GRU vision actor exports (tests/test_vision_export.py), but only params of the
+    network its config describes: otherwise export must say so, not write."""
     import dataclasses
 
     from catwalk_jax import config as config_lib
@@ -91,8 +92,9 @@ def test_recurrent_policy_export_is_refused_clearly(tmp_path):
     resolved = config_lib.resolve(config_lib.compose(["experiment=vision_rough"]))
     assert resolved.ppo.vision is not None
     path = tmp_path / "policy.npz"
-    with pytest.raises(export.RecurrentExportError, match="recurrent"):
-        export.export_policy(str(path), {}, None, resolved.env, resolved.ppo)
+    with pytest.raises(export.RecurrentExportError, match="do not fit ppo.vision"):
+        export.export_policy(str(path), {"params": {}}, norm.init_stats(OBS), resolved.env,
+                             resolved.ppo)  # fmt: skip
     assert not path.exists()
     blind = dataclasses.replace(resolved.ppo, vision=None)
     assert blind.vision is None  # the same config without vision is the exportable MLP actor

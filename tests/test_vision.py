@@ -14,7 +14,6 @@ import pytest
 from catwalk_jax import control_tasks as ct
 from catwalk_jax import depth as dp
 from catwalk_jax import env as go1_env
-from catwalk_jax import export
 from catwalk_jax import model as go1
 from catwalk_jax import networks as nets
 from catwalk_jax import networks_vision as nv
@@ -345,10 +344,9 @@ def test_recurrent_ppo_step_compiles_once_and_replays_the_rollout():
     assert m1["train/reward_mean"][-5:].mean() > m0["train/reward_mean"][:5].mean()
 
 
-def test_recurrent_policies_do_not_export_and_refuse_feed_forward_use():
+def test_recurrent_policies_refuse_feed_forward_use():
+    # Their export to policy.npz and its numpy/JAX inference: tests/test_vision_export.py.
     config = dataclasses.replace(ppo.PPOConfig(), vision=TINY_NET)
-    with pytest.raises(export.RecurrentExportError):
-        export.export_policy("/nonexistent/policy.npz", {}, None, go1_env.EnvConfig(), config)
     policy_fn = ppo.make_policy(config, SIZES)
     with pytest.raises(NotImplementedError):
         policy_fn({}, None, _obs(jax.random.key(0), (1,)), None, True)
