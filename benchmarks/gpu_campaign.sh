@@ -11,8 +11,9 @@
 # PLAN rough20: blind_rough alone for 18 min (the 20-minute curriculum target), the
 # benchmark with brax's PPO, then the vision benchmark.
 # PLAN rough_vision (2026-12-14, second lease): blind_rough (8192 envs, heading commands) and
-# vision_rough (3072 envs, the paper's ~3000) side by side for 14 / 13 min ($ROUGH_MIN / $VISION_MIN), then the benchmark
-# with brax's PPO and PPO at 16,384 envs alone, then the vision benchmark alone.
+# vision_rough (3072 envs, the paper's ~3000) side by side for ROUGH_MIN / VISION_MIN minutes
+# (default 14 / 13), then the benchmark with brax's PPO and PPO at 16,384 envs alone, then
+# the vision benchmark alone (limits BENCH_S / VBENCH_S seconds, default 330 / 120; 0 skips).
 # Order = priority: a lease may end early.
 # Expects PYTHONPATH to hold the carried wheels (see ../shared/device/wheels.sh).
 set -u
@@ -27,6 +28,7 @@ if [ "${1:-}" = start ]; then
   { git rev-parse HEAD 2>/dev/null || cat COMMIT 2>/dev/null; } > $C/commit.txt
   git status --short > $C/git_status.txt 2>/dev/null || true
   setsid nohup env ROUGH_MIN=${ROUGH_MIN:-14} VISION_MIN=${VISION_MIN:-13} \
+    BENCH_S=${BENCH_S:-330} VBENCH_S=${VBENCH_S:-120} \
     bash $C/src/benchmarks/gpu_campaign.sh run $PLAN > $C/driver.log 2>&1 < /dev/null &
   sleep 2; echo "campaign $PLAN started (pid $!)"; exit 0
 fi
@@ -69,7 +71,7 @@ if [ $PLAN = rough_vision ]; then
   train vision_rough ${VISION_MIN:-13} 0.42 ppo.num_envs=3072 &
   vision=$!
   wait $rough $vision  # not a bare `wait`: the nvidia-smi logger never ends
-  bench_rough 330 4096 16384
+  [ ${BENCH_S:-330} -gt 0 ] && bench_rough ${BENCH_S:-330} 4096 16384
 elif [ $PLAN = rough20 ]; then
   train blind_rough 18 0.85 ppo.num_envs=8192
   bench_rough 420
@@ -86,7 +88,7 @@ else
 fi
 
 note "bench vision_rough"
-XLA_PYTHON_CLIENT_MEM_FRACTION=0.85 timeout 120 python3 -m catwalk_jax.bench experiment=vision_rough \
+[ ${VBENCH_S:-120} -gt 0 ] && XLA_PYTHON_CLIENT_MEM_FRACTION=0.85 timeout ${VBENCH_S:-120} python3 -m catwalk_jax.bench experiment=vision_rough \
   --batch-sizes 1024 3072 --ppo-batch-sizes 3072 --env-steps 20 --ppo-iterations 1 \
   --brax-batch 0 --out $C/bench_vision.json > $C/bench_vision.log 2>&1
 note "bench vision exit $?"
