@@ -14,14 +14,16 @@
 # vision_rough (3072 envs, the paper's ~3000) side by side for ROUGH_MIN / VISION_MIN minutes
 # (default 14 / 13), then the benchmark with brax's PPO and PPO at 16,384 envs alone, then
 # the vision benchmark alone (limits BENCH_S / VBENCH_S seconds, default 330 / 120; 0 skips).
+# PLAN vision: vision_rough alone for VISION_MIN minutes (3072 envs), then the vision benchmark.
 # Order = priority: a lease may end early.
 # Expects PYTHONPATH to hold the carried wheels (see ../shared/device/wheels.sh).
 set -u
 C=/tmp/campaign
 PLAN=${2:-blind4}
 if [ "${1:-}" = start ]; then
-  case $PLAN in blind4|rough20|rough_vision) ;;
-    *) echo "error: plan '$PLAN' unknown; allowed: blind4, rough20, rough_vision" >&2; exit 2;; esac
+  case $PLAN in blind4|rough20|rough_vision|vision) ;;
+    *) echo "error: plan '$PLAN' unknown; allowed: blind4, rough20, rough_vision, vision" >&2
+       exit 2;; esac
   mkdir -p $C && rm -rf $C/src && mkdir $C/src
   cp -r catwalk_jax experiments benchmarks pyproject.toml $C/src/
   # A snapshot made by `git archive` carries its commit in COMMIT (there is no .git there).
@@ -72,6 +74,8 @@ if [ $PLAN = rough_vision ]; then
   vision=$!
   wait $rough $vision  # not a bare `wait`: the nvidia-smi logger never ends
   [ ${BENCH_S:-330} -gt 0 ] && bench_rough ${BENCH_S:-330} 4096 16384
+elif [ $PLAN = vision ]; then
+  train vision_rough ${VISION_MIN:-13} 0.85 ppo.num_envs=3072
 elif [ $PLAN = rough20 ]; then
   train blind_rough 18 0.85 ppo.num_envs=8192
   bench_rough 420
