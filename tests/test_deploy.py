@@ -19,6 +19,7 @@ from catwalk_jax import networks as nets
 from catwalk_jax import normalization as norm
 from catwalk_jax import terrain as terrain_lib
 from catwalk_jax.types import Observation
+from policy_files import rewrite_policy
 
 OBS, CRITIC, ACT = 48, 235, 12
 SMALL_FLAT = ["terrain.tile_size=2.0", "terrain.platform_size=1.0", "terrain.cell_size=0.1",
@@ -130,17 +131,6 @@ def test_metadata_roundtrips_every_field(tmp_path):
     assert rollout.env_config_from_meta(policy.meta) == env_cfg
 
 
-def _rewrite(src: str, dst: str, meta_change=None, drop=()):
-    with np.load(src) as f:
-        arrays = {k: f[k] for k in f.files if k not in drop}
-    if meta_change is not None:
-        meta = json.loads(arrays["meta"].tobytes().decode())
-        meta_change(meta)
-        arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
-    np.savez(dst, **arrays)
-    return dst
-
-
 @pytest.mark.parametrize(
     "case,message",
     [("version", "version 2"), ("format", "format 'other.policy'"), ("no_kp", "lacks kp"),
@@ -152,17 +142,17 @@ def test_bad_files_raise_policy_file_error(tmp_path, case, message):
     src, *_ = _export(tmp_path, ppo.PPOConfig(actor_hidden_sizes=(8,)))
     dst = str(tmp_path / "bad.npz")
     if case == "version":
-        _rewrite(src, dst, lambda m: m.update(version=2))
+        rewrite_policy(src, dst, lambda m: m.update(version=2))
     elif case == "format":
-        _rewrite(src, dst, lambda m: m.update(format="other.policy"))
+        rewrite_policy(src, dst, lambda m: m.update(format="other.policy"))
     elif case == "no_kp":
-        _rewrite(src, dst, lambda m: m.pop("kp"))
+        rewrite_policy(src, dst, lambda m: m.pop("kp"))
     elif case == "no_layer":
-        _rewrite(src, dst, drop=("layer1_w",))
+        rewrite_policy(src, dst, drop=("layer1_w",))
     elif case == "no_meta":
-        _rewrite(src, dst, drop=("meta",))
+        rewrite_policy(src, dst, drop=("meta",))
     elif case == "bad_shape":
-        _rewrite(src, dst, lambda m: m.update(joint_names=m["joint_names"][:6]))
+        rewrite_policy(src, dst, lambda m: m.update(joint_names=m["joint_names"][:6]))
     elif case == "not_zip":
         with open(dst, "w") as f:
             f.write("not a policy\n")
@@ -188,7 +178,7 @@ def policy_file(tmp_path_factory):
 def test_play_bad_input_exits_2(policy_file, tmp_path, capsys, monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    wrong = _rewrite(policy_file, str(tmp_path / "v9.npz"), lambda m: m.update(version=9))
+    wrong = rewrite_policy(policy_file, str(tmp_path / "v9.npz"), lambda m: m.update(version=9))
     cases = [
         ([f"policy={tmp_path / 'nope.npz'}"], "no such policy file"),
         ([f"policy={wrong}"], "policy format version 9"),

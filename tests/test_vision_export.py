@@ -22,6 +22,7 @@ from catwalk_jax import env as env_lib
 from catwalk_jax import networks_vision as nv
 from catwalk_jax import normalization as norm
 from catwalk_jax.types import Observation
+from policy_files import rewrite_policy
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 TINY = nv.VisionNetConfig(
@@ -150,19 +151,6 @@ def test_header_records_network_camera_and_no_estimator(tmp_path):
     assert type(shipped) is deploy.Policy and "network" not in shipped.meta
 
 
-def _rewrite(src, dst, meta_change=None, drop=(), arrays_change=None):
-    with np.load(src) as f:
-        arrays = {k: f[k] for k in f.files if k not in drop}
-    if meta_change is not None:
-        meta = json.loads(arrays["meta"].tobytes().decode())
-        meta_change(meta)
-        arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
-    if arrays_change is not None:
-        arrays_change(arrays)
-    np.savez(dst, **arrays)
-    return dst
-
-
 def _swap_kernel(arrays):
     arrays["actor/gru/ir/kernel"] = np.zeros((47, 8), np.float32)
 
@@ -183,7 +171,7 @@ def _swap_kernel(arrays):
 def test_bad_vision_files_raise_one_line_errors(tmp_path, capsys, case, change, message):
     src = str(tmp_path / "good.npz")
     _export_vision(src, TINY, CAMERA, perturb=0.0)
-    bad = _rewrite(src, str(tmp_path / f"{case}.npz"), **change)
+    bad = rewrite_policy(src, str(tmp_path / f"{case}.npz"), **change)
     for load in (deploy.Policy.load, deploy.VisionPolicy.load, rollout.load_policy):
         with pytest.raises(deploy.PolicyFileError) as err:
             load(bad)
