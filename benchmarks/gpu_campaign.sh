@@ -74,8 +74,8 @@ if [ $PLAN = rough_vision ]; then
   vision=$!
   wait $rough $vision  # not a bare `wait`: the nvidia-smi logger never ends
   [ ${BENCH_S:-330} -gt 0 ] && bench_rough ${BENCH_S:-330} 4096 16384
-elif [ $PLAN = vision ]; then
-  train vision_rough ${VISION_MIN:-13} 0.85 ppo.num_envs=3072
+elif [ $PLAN = vision ]; then  # VISION_MIN=0: the benchmark alone
+  [ "${VISION_MIN:-13}" != 0 ] && train vision_rough ${VISION_MIN:-13} 0.85 ppo.num_envs=3072
 elif [ $PLAN = rough20 ]; then
   train blind_rough 18 0.85 ppo.num_envs=8192
   bench_rough 420
