@@ -1,16 +1,21 @@
 """Depth-camera throughput: rays/s of the JAX ray-march, env steps/s with the camera on and off.
 
     python benchmarks/depth_bench.py [--batch-sizes 16 64 256] [--width 32 --height 24]
-        [--march-steps 48] [--refine-steps 4] [--env-batch-sizes 16 64] [--steps 20]
-        [--full-terrain] [--json out.json]
+        [--march-steps 48] [--refine-steps 4] [--update-every 5] [--env-batch-sizes 16 64]
+        [--steps 20] [--in-phase] [--full-terrain] [--json out.json]
 
 Ray-march: `depth.render_batch` of B robots at random poses over the vision_rough map (a
 small version unless --full-terrain: 2 levels x 4 columns of 8 m tiles; the march's cost does
 not depend on the map's size, only its cache behaviour does). Env: a jitted lax.scan of
-`--steps` vmapped env steps with zero actions, on the same map, blind and with the camera
-(noise and dropout on, as in experiments/vision_rough.yaml). Every entry reports compile time
-(trace + XLA) apart from the best of 5 runs of the compiled function. On CPU set
-JAX_PLATFORMS=cpu; on a GPU the same command measures the GPU.
+`--steps` env steps with zero actions, on the same map: blind (vmap of env.step), with the
+camera per env (vmap of env.step: every env marches every step) and batched (env.step_batch,
+what PPO runs: only the envs whose frame is due march), the camera as in
+experiments/vision_rough.yaml (noise, dropout, `--update-every` 5, latency 1). The envs'
+episode step counts start spread over [0, episode_steps), as in steady training (after
+`reset` all would be in phase; --in-phase keeps that); the batched rows also report the
+images marched per step. Every entry reports compile time (trace + XLA) apart from the best
+of 5 runs of the compiled function. On CPU set JAX_PLATFORMS=cpu; on a GPU the same command
+measures the GPU.
 """
 
 from __future__ import annotations
@@ -27,10 +32,7 @@ from catwalk_jax import depth as depth_lib
 from catwalk_jax import env as go1_env
 from catwalk_jax import model as go1
 from catwalk_jax import terrain as terrain_lib
-from catwalk_jax.benchtools import timed
-
-
-
+from catwalk_jax.benchtools import timed, timed_output
 
 
 def _poses(terrain, batch: int, key) -> jax.Array:
@@ -63,32 +65,47 @@ def bench_march(cfg: depth_lib.DepthConfig, terrain, batch_sizes) -> list[dict]:
     return rows
 
 
-def _env_rollout(steps: int):
-    step = jax.vmap(go1_env.step, in_axes=(None, 0, 0))
+def _env_rollout(steps: int, batched: bool):
+    """jit-able (params, states) -> (states, images marched per step, mean over the scan)."""
+    per_env = jax.vmap(go1_env.step, in_axes=(None, 0, 0))
+
+    def one(params, s):
+        if batched:
+            return go1_env.step_batch_counted(params, s, jnp.zeros(s.last_action.shape))
+        marched = 0 if params.static.cfg.depth is None else s.step_count.shape[0]
+        return per_env(params, s, jnp.zeros(s.last_action.shape)), jnp.int32(marched)
 
     def run(params, state):
-        zeros = jnp.zeros(state.last_action.shape)
-        return jax.lax.scan(lambda s, _: (step(params, s, zeros), None), state, None,
-                            length=steps)[0]
+        state, marched = jax.lax.scan(lambda s, _: one(params, s), state, None, length=steps)
+        return state, jnp.mean(marched.astype(jnp.float32))
 
     return run
 
 
-def bench_env(cfg: depth_lib.DepthConfig, terrain_cfg, terrain, batch_sizes, steps) -> list:
+def bench_env(cfg: depth_lib.DepthConfig, terrain_cfg, terrain, batch_sizes, steps,
+              in_phase: bool = False) -> list:
     rows = []
-    for name, depth in (("blind", None), ("depth", cfg)):
+    for name, depth, batched in (("blind", None, False), ("depth per-env", cfg, False),
+                                 ("depth batched", cfg, True)):  # fmt: skip
         env_cfg = go1_env.EnvConfig(depth=depth)
         env = go1_env.make_env(env_cfg, terrain_cfg, jax.random.key(0), terrain_map=terrain)
         reset = jax.jit(jax.vmap(go1_env.reset, in_axes=(None, 0)))
         for batch in batch_sizes:
             state = reset(env.params, jax.random.split(jax.random.key(1), batch))
-            compile_s, run_s = timed(_env_rollout(steps), env.params, state)
+            if not in_phase:  # frame phases and time limits spread out, as in steady training
+                spread = jax.random.randint(jax.random.key(2), (batch,), 0,
+                                            env.static.episode_steps)  # fmt: skip
+                state = state.replace(step_count=spread)
+            run = _env_rollout(steps, batched)
+            compile_s, run_s, (_, marched) = timed_output(run, env.params, state)
+            marched = float(marched)
             sps = batch * steps / run_s
             rows.append({"what": f"env {name}", "batch": batch, "steps": steps,
                          "compile_s": round(compile_s, 2), "run_s": round(run_s, 3),
-                         "env_steps_per_s": round(sps, 1)})
-            print(f"env {name:5s} B={batch:5d} x {steps} steps: compile {compile_s:6.2f} s, "
-                  f"{run_s:7.3f} s, {sps:9.1f} env steps/s", flush=True)
+                         "env_steps_per_s": round(sps, 1), "marched_per_step": marched})
+            print(f"env {name:13s} B={batch:5d} x {steps} steps: compile {compile_s:6.2f} s, "
+                  f"{run_s:7.3f} s, {sps:9.1f} env steps/s, {marched:6.1f} images marched "
+                  f"per step", flush=True)
     return rows
 
 
@@ -100,13 +117,17 @@ def main(argv=None) -> None:
     p.add_argument("--height", type=int, default=24)
     p.add_argument("--march-steps", type=int, default=48)
     p.add_argument("--refine-steps", type=int, default=4)
+    p.add_argument("--update-every", type=int, default=5, help="control steps per frame")
     p.add_argument("--steps", type=int, default=20, help="env steps per timed scan")
+    p.add_argument("--in-phase", action="store_true",
+                   help="all envs start at step 0 (as after reset) instead of spread out")
     p.add_argument("--full-terrain", action="store_true")
     p.add_argument("--json", default="", help="also write the rows to this file")
     args = p.parse_args(argv)
     cfg = depth_lib.DepthConfig(width=args.width, height=args.height,
                                 march_steps=args.march_steps, refine_steps=args.refine_steps,
-                                noise_std=0.01, dropout_prob=0.01, latency_steps=1)
+                                update_every=args.update_every, noise_std=0.01,
+                                dropout_prob=0.01, latency_steps=1)
     small = {} if args.full_terrain else dict(num_levels=2, num_cols=4)
     terrain_cfg = terrain_lib.preset("vision_rough", **small)
     terrain = terrain_lib.make_terrain(terrain_cfg, jax.random.key(0))
@@ -114,7 +135,8 @@ def main(argv=None) -> None:
           f"{dataclasses.asdict(cfg)}", flush=True)
     rows = bench_march(cfg, terrain, args.batch_sizes)
     if args.env_batch_sizes:
-        rows += bench_env(cfg, terrain_cfg, terrain, args.env_batch_sizes, args.steps)
+        rows += bench_env(cfg, terrain_cfg, terrain, args.env_batch_sizes, args.steps,
+                          args.in_phase)
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"device": jax.devices()[0].device_kind, "rows": rows}, f, indent=1)

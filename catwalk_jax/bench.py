@@ -5,7 +5,8 @@
         [--env-steps 100] [--ppo-iterations 4] [--brax-batch 4096] [--out bench.json]
 
 For each batch size (number of parallel envs) of the experiment's env:
-  env      a jitted `lax.scan` of `--env-steps` vmapped env steps (random actions, auto-reset),
+  env      a jitted `lax.scan` of `--env-steps` batched env steps (random actions, auto-reset;
+           `env.step_batch`, the step PPO runs),
            steps/s from the median of 3 timed runs after compiling;
   ppo      the experiment's jitted train chunk of `--ppo-iterations` PPO iterations (rollout of
            num_envs x unroll_length steps, GAE, epochs x minibatches of updates), the function
@@ -33,6 +34,7 @@ from catwalk_jax import config as config_lib
 from catwalk_jax import env as env_lib
 from catwalk_jax import ppo
 from catwalk_jax import train as train_lib
+from catwalk_jax.types import batched_step
 
 GIB = 2.0**30
 
@@ -62,11 +64,12 @@ def _median_time(run, repeats: int = 3) -> float:
 
 
 def bench_env(env: env_lib.Env, batch: int, steps: int) -> dict:
-    """Raw env steps/s of `steps` vmapped steps over `batch` envs (random actions)."""
+    """Raw env steps/s of `steps` batched steps over `batch` envs (random actions); the env's
+    batched step as PPO runs it (`env.step_batch`: vmap, fewer depth-camera marches)."""
     reset_fn, step_fn = env.bind()
     keys = jax.random.split(jax.random.key(0), batch)
     state = jax.jit(jax.vmap(reset_fn))(keys)
-    step = jax.vmap(step_fn)
+    step = batched_step(step_fn)
 
     def rollout(state, key):
         def body(state, key):

@@ -35,9 +35,12 @@ Sensor model (`step_camera`, used by env.py): a new frame every `update_every` c
 (sample-and-hold in between), each frame with Gaussian noise (`noise_std`, m) and pixel
 dropout (`dropout_prob`; a dropped pixel reads max_range, a lost return), observed
 `latency_steps` control steps late through a shift register of frames. A new episode fills
-the register with its first frame. The march runs every control step (envs reach their
-update steps at different times, and a per-env branch under vmap computes both sides), so
-`update_every` models the camera's rate; it does not save compute.
+the register with its first frame. Per env (`step_camera`, under vmap) the march runs every
+control step: envs reach their update steps at different times, and a per-env branch under
+vmap computes both sides. The batched form (`step_camera_batch`, env.step_batch, what PPO
+runs) marches only the envs whose frame is due, `chunk` of them at a time (`batch_chunk`:
+about B / update_every plus two standard deviations), so `update_every = k` costs about 1/k
+of the marches; the frames are the same as the per-env path's.
 """
 
 from __future__ import annotations
@@ -263,6 +266,19 @@ def init_camera(cfg: DepthConfig, terrain, qpos, key) -> CameraState:
     return CameraState(frames=jnp.broadcast_to(frame, (cfg.latency_steps + 1,) + cfg.shape))
 
 
+def is_due(cfg: DepthConfig, step_count: jax.Array) -> jax.Array:
+    """[...] bool: a frame is captured at step_count 0, k, 2k, ... (k = update_every)."""
+    return step_count % cfg.update_every == 0
+
+
+def advance_camera(camera: CameraState, latest: jax.Array, step_count: jax.Array) -> CameraState:
+    """One env's delay line after a step whose latest frame is `latest` [H, W]: shifted by
+    one, or filled with `latest` on a new episode's first step (step_count 0)."""
+    shifted = jnp.concatenate([camera.frames[1:], latest[None]])
+    fill = jnp.broadcast_to(latest, shifted.shape)
+    return CameraState(frames=jnp.where(step_count == 0, fill, shifted))
+
+
 def step_camera(cfg: DepthConfig, terrain, camera: CameraState | None, qpos, step_count,
                 key) -> CameraState:
     """The camera after a control step (step_count: steps into the episode, 0 = just reset).
@@ -272,10 +288,83 @@ def step_camera(cfg: DepthConfig, terrain, camera: CameraState | None, qpos, ste
     """
     if camera is None:
         return init_camera(cfg, terrain, qpos, key)
-    due = step_count % cfg.update_every == 0
     # A select, not lax.cond: under vmap a cond runs both branches anyway, and its batched
     # form of the march's loops measured 3x slower than this on CPU.
+    due = is_due(cfg, step_count)
     latest = jnp.where(due, capture(cfg, terrain, qpos, key), camera.frames[-1])
-    shifted = jnp.concatenate([camera.frames[1:], latest[None]])
-    fill = jnp.broadcast_to(latest, shifted.shape)
-    return CameraState(frames=jnp.where(step_count == 0, fill, shifted))
+    return advance_camera(camera, latest, step_count)
+
+
+# ---------------------------------------------------------------------------------------------
+# The batched camera: march only the envs whose frame is due.
+
+
+def batch_chunk(batch: int, update_every: int) -> int:
+    """Envs marched per pass of `capture_due` for B envs: B / k plus two standard deviations.
+
+    With the envs' frame phases spread out, the due count per step is about Binomial(B, 1/k);
+    every pass marches `chunk` images, so a step costs ceil(count / chunk) * chunk marches.
+    The mean count plus two of its standard deviations keeps the second pass rare (2 % of
+    the steps) at a small padding cost; when the envs are in phase (all start together) every
+    k-th step takes ceil(B / chunk) passes and the others none, which averages the same.
+    """
+    p = 1.0 / update_every
+    mean = batch * p
+    return max(1, min(batch, math.ceil(mean + 2.0 * math.sqrt(batch * p * (1.0 - p)))))
+
+
+def capture_due(cfg: DepthConfig, terrain: terrain_lib.TerrainMap, qpos: jax.Array,
+                keys: jax.Array, due: jax.Array, held: jax.Array,
+                chunk: int | None = None) -> tuple[jax.Array, jax.Array]:
+    """Fresh frames for the due envs, the held ones for the rest, marching only the due ones.
+
+    Equal to `jnp.where(due, vmap(capture)(qpos, keys), held)`, per env. The due envs' indices
+    (in order, padded with the out-of-range index B) are marched `chunk` at a time in a
+    while_loop that stops once every due env has its frame: a step with few due envs costs
+    one pass, one with many (resets, envs in phase) more, and one with none costs nothing.
+    The loop's predicate is a scalar of the batch, so it is a real loop (under a vmap over
+    seeds it runs the largest seed's pass count, with selects).
+
+    Args:
+      qpos: [B, 7+] poses. keys: [B] PRNG keys (or [B, 2] raw ones), one capture each.
+      due: [B] bool. held: [B, H, W] the frames kept where not due.
+      chunk: static envs per pass (default `batch_chunk(B, update_every)`).
+    Returns:
+      frames [B, H, W] and the number of images marched [] int32 (passes * chunk).
+    """
+    batch = due.shape[0]
+    chunk = batch_chunk(batch, cfg.update_every) if chunk is None else min(chunk, batch)
+    passes = -(-batch // chunk)
+    order = jnp.nonzero(due, size=passes * chunk, fill_value=batch)[0]  # due envs first
+    count = jnp.sum(due, dtype=jnp.int32)
+    one = lambda q, k: capture(cfg, terrain, q, k)  # noqa: E731
+
+    def more(carry):
+        done, _ = carry
+        return done < count
+
+    def march_pass(carry):
+        done, frames = carry
+        idx = jax.lax.dynamic_slice_in_dim(order, done, chunk)
+        safe = jnp.minimum(idx, batch - 1)  # padding marches env B - 1; its frame is dropped
+        new = jax.vmap(one)(qpos[safe], keys[safe])
+        return done + chunk, frames.at[idx].set(new, mode="drop")
+
+    done, frames = jax.lax.while_loop(more, march_pass, (jnp.zeros((), jnp.int32), held))
+    return frames, done
+
+
+def step_camera_batch(cfg: DepthConfig, terrain, cameras: CameraState, qpos, step_count, keys,
+                      chunk: int | None = None) -> tuple[CameraState, jax.Array]:
+    """`vmap(step_camera)` for B envs that all have a camera, marching only the due ones.
+
+    Args:
+      cameras: CameraState with frames [B, latency_steps + 1, H, W].
+      qpos: [B, 7+]. step_count: [B] int (steps into the episode after this step). keys: [B].
+      chunk: static envs per march pass (`capture_due`).
+    Returns:
+      (cameras [B], images marched [] int32).
+    """
+    latest, marched = capture_due(cfg, terrain, qpos, keys, is_due(cfg, step_count),
+                                  cameras.frames[:, -1], chunk)  # fmt: skip
+    return jax.vmap(advance_camera)(cameras, latest, step_count), marched

@@ -5,7 +5,8 @@ API (single env; batch with `jax.vmap(step, in_axes=(None, 0, 0))`):
     env = make_env(EnvConfig(), terrain.preset("blind_rough"), key)
     state = reset(env.params, key)                  # EnvState
     state = step(env.params, state, action)         # auto-resets done envs
-    reset_fn, step_fn = env.bind()                  # types.py contract, for ppo.py
+    states = step_batch(env.params, states, actions)  # [B] envs: vmap(step), fewer marches
+    reset_fn, step_fn = env.bind()                  # types.py contract (+ step_fn.batch)
 
 `EnvParams` holds the dynamic, traced parameters (reward weights, ranges, noise, the mjx model
 and the TerrainMap) plus one static field `static` (shapes, ids, dt, flags); changing a
@@ -77,7 +78,7 @@ from catwalk_jax.env_types import (  # noqa: F401  (re-exported: env.EnvConfig e
     NoiseConfig,
 )
 from catwalk_jax.sensing import Signals
-from catwalk_jax.types import Observation
+from catwalk_jax.types import BatchedStep, Observation
 
 
 def body_contacts(params: EnvParams, xpos: jax.Array, xmat: jax.Array) -> jax.Array:
@@ -363,6 +364,40 @@ def step(params: EnvParams, state: EnvState, action: jax.Array) -> EnvState:
       state: EnvState of this env.
       action: [12] raw policy action (clipped to +-action_clip).
     """
+    return _with_depth(params, _step_blind(params, state, action))
+
+
+def step_batch(params: EnvParams, states: EnvState, actions: jax.Array,
+               chunk: int | None = None) -> EnvState:
+    """`jax.vmap(step)` over [B] envs, the depth camera marching only the envs it is due for.
+
+    The same states as the per-env path (depth.step_camera_batch: same frames, keys and delay
+    lines); with `update_every = k` it marches about B / k images a step instead of B. Blind,
+    it is `jax.vmap(step)`. Under shard_map B is the local batch.
+
+    Args:
+      states: EnvState with a leading [B] axis. actions: [B, 12].
+      chunk: static envs per march pass (default depth.batch_chunk).
+    """
+    return step_batch_counted(params, states, actions, chunk)[0]
+
+
+def step_batch_counted(params, states, actions, chunk=None) -> tuple[EnvState, jax.Array]:
+    """(`step_batch`'s states, the number of images it marched [] int32)."""
+    states = jax.vmap(_step_blind, in_axes=(None, 0, 0))(params, states, actions)
+    cfg = params.static.cfg.depth
+    if cfg is None:
+        return states, jnp.zeros((), jnp.int32)
+    pairs = jax.vmap(jax.random.split)(states.key)  # `_with_depth`'s split, per env
+    keys, keys_depth = pairs[:, 0], pairs[:, 1]
+    cameras, marched = depth_lib.step_camera_batch(
+        cfg, params.terrain, states.camera, states.data.qpos, states.step_count, keys_depth, chunk
+    )
+    return jax.vmap(_observe_camera)(states, cameras, keys), marched
+
+
+def _step_blind(params: EnvParams, state: EnvState, action: jax.Array) -> EnvState:
+    """`step` without the depth camera (`camera` and `obs.depth` as they were)."""
     st, cfg = params.static, params.static.cfg
     key, key_push, key_cmd, key_obs, key_reset, key_level = jax.random.split(state.key, 6)
     action = jnp.clip(jnp.nan_to_num(action), -cfg.action_clip, cfg.action_clip)
@@ -442,7 +477,7 @@ def step(params: EnvParams, state: EnvState, action: jax.Array) -> EnvState:
         signals=signals,
         camera=state.camera,  # replaced by _with_depth (None when blind)
     )
-    return _with_depth(params, _select(terminated | truncated, fresh, stepped))
+    return _select(terminated | truncated, fresh, stepped)
 
 
 def _with_depth(params: EnvParams, state: EnvState) -> EnvState:
@@ -458,6 +493,11 @@ def _with_depth(params: EnvParams, state: EnvState) -> EnvState:
     camera = depth_lib.step_camera(
         cfg, params.terrain, state.camera, state.data.qpos, state.step_count, key_depth
     )
+    return _observe_camera(state, camera, key)
+
+
+def _observe_camera(state: EnvState, camera: depth_lib.CameraState, key) -> EnvState:
+    """One env's state with its new camera, the observed frame in obs and final_obs."""
     image = camera.observed
     return state.replace(
         camera=camera, key=key, obs=state.obs.replace(depth=image),
@@ -533,10 +573,17 @@ class Env:
     def critic_dim(self) -> int:
         return self.cfg.critic_dim
 
-    def bind(self, params: EnvParams | None = None) -> tuple[Callable, Callable]:
-        """(reset_fn(key), step_fn(state, action)) for types.py; reset draws the column."""
+    def bind(self, params: EnvParams | None = None) -> tuple[Callable, BatchedStep]:
+        """(reset_fn(key), step_fn(state, action)) for types.py; reset draws the column.
+
+        step_fn also carries `step_fn.batch(states [B], actions [B, 12])` = `step_batch`,
+        which ppo.py and bench.py run (types.batched_step).
+        """
         params = self.params if params is None else params
-        return (lambda key: reset(params, key)), (lambda state, a: step(params, state, a))
+        return (lambda key: reset(params, key)), BatchedStep(
+            one=lambda state, a: step(params, state, a),
+            batch=lambda states, a: step_batch(params, states, a),
+        )  # fmt: skip
 
 
 def stance(mj_model: mujoco.MjModel, ids: go1.ModelIds):

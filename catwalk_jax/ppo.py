@@ -1,7 +1,8 @@
 """Hand-written, env-agnostic PPO with rsl_rl's defaults, as ONE pure, jittable train step.
 
 The learner consumes any env given as single-env `reset_fn(key)` and `step_fn(state, action)`
-(types.py) and vmaps them over `num_envs` itself. `train_step(train_state)` runs, inside jit:
+(types.py) and vmaps them over `num_envs` itself (or runs the step's own batched form,
+`types.batched_step`). `train_step(train_state)` runs, inside jit:
 
     rollout scan [T, B] -> GAE -> SGD epochs x minibatches -> normalizer update -> metrics
 
@@ -44,7 +45,7 @@ from catwalk_jax import networks as nets
 from catwalk_jax import networks_vision as nets_vision
 from catwalk_jax import normalization as norm
 from catwalk_jax.ppo_config import LR_SCHEDULES, PPOConfig, PPOHyper, batch_hyper  # noqa: F401
-from catwalk_jax.types import Observation, ResetFn, StepFn
+from catwalk_jax.types import Observation, ResetFn, StepFn, batched_step
 
 Metrics = dict[str, jax.Array]
 
@@ -277,7 +278,8 @@ def make_train_step(
     """Builds `init(key, hyper=None) -> TrainState` and `train_step(state) -> (state, metrics)`.
 
     Args:
-      reset_fn, step_fn: single-env functions of the types.py contract (step auto-resets).
+      reset_fn, step_fn: single-env functions of the types.py contract (step auto-resets);
+        a `types.BatchedStep` step_fn's own batched form steps the envs.
       config: static settings; validated here. `num_envs` is the global B.
       action_size: A, the length of the action vector `step_fn` expects.
       networks: an actor-critic to use instead of `make_networks(config, ...)` (e.g. recurrent).
@@ -290,7 +292,9 @@ def make_train_step(
     networks = networks or make_networks(config, sizes)
     actor, critic = networks.actor, networks.critic
     optimizer = optax.inject_hyperparams(optax.adam)(learning_rate=1e-3)
-    v_reset, v_step = jax.vmap(reset_fn), jax.vmap(step_fn)
+    # The env's own batched step when it has one (the depth camera's march then runs only for
+    # the envs whose frame is due); plain vmap otherwise. Per device under shard_map.
+    v_reset, v_step = jax.vmap(reset_fn), batched_step(step_fn)
     num_envs, num_mb = config.num_envs, config.num_minibatches
     recurrent = nets_vision.is_recurrent(actor)
 

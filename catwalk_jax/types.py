@@ -8,10 +8,16 @@ single-env functions and vmaps them itself:
 
 where `state` is a pytree with at least the fields of `EnvStateLike`. Environment parameters
 (reward weights, terrain, ranges) are closed over by whoever builds the two functions.
+
+An env whose batch can be stepped cheaper than by vmapping the single-env step (the Go1's
+depth camera marches only the envs whose frame is due) hands a `BatchedStep`: still the
+single-env `step_fn`, plus `step_fn.batch(states [B], actions [B, A]) -> states [B]` with the
+same results. Learners call `batched_step(step_fn)`, which falls back to `jax.vmap`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Callable, Protocol
 
 import jax
@@ -52,3 +58,20 @@ class EnvStateLike(Protocol):
 
 ResetFn = Callable[[jax.Array], EnvStateLike]
 StepFn = Callable[[EnvStateLike, jax.Array], EnvStateLike]
+
+
+@dataclasses.dataclass(frozen=True)
+class BatchedStep:
+    """A single-env step_fn (`one`, what calling it runs) and its batched form (`batch`)."""
+
+    one: StepFn
+    batch: Callable[[EnvStateLike, jax.Array], EnvStateLike]
+
+    def __call__(self, state: EnvStateLike, action: jax.Array) -> EnvStateLike:
+        return self.one(state, action)
+
+
+def batched_step(step_fn: StepFn) -> Callable[[EnvStateLike, jax.Array], EnvStateLike]:
+    """The [B]-env step of `step_fn`: its own `batch` when it has one, else `jax.vmap`."""
+    batch = getattr(step_fn, "batch", None)
+    return batch if batch is not None else jax.vmap(step_fn)

@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from catwalk_jax import control_tasks as ct
-from catwalk_jax import parallel, ppo
+from catwalk_jax import parallel, ppo, types
 
 NUM_DEVICES = 4
 ITERATIONS = 4
@@ -112,6 +112,20 @@ def _child() -> None:
         np.array_equal(s.data, param.addressable_shards[0].data) for s in param.addressable_shards
     )
 
+    # An env's own batched step (types.BatchedStep, e.g. the depth camera's) runs per device
+    # on its B / D envs: traced inside shard_map with the local batch.
+    task, traced = _task(), []
+
+    def batch(states, actions):
+        traced.append(int(states.physics.shape[0]))
+        return jax.vmap(task.step)(states, actions)
+
+    init, step = ppo.make_train_step(task.reset, types.BatchedStep(task.step, batch), TINY,
+                                     task.action_size, axis_name=parallel.AXIS)  # fmt: skip
+    abstract = jax.eval_shape(init, jax.random.PRNGKey(0))
+    jax.eval_shape(parallel.make_sharded_train_chunk(step, 1, mesh), abstract)
+    out["batched_step_envs"] = sorted(set(traced))
+
     errors = []
     for args in ((NUM_DEVICES + 1, None), (NUM_DEVICES, 10)):
         try:
@@ -156,6 +170,7 @@ def test_four_devices_match_one_device(four_devices, case):
 def test_four_device_layout_and_errors(four_devices):
     assert four_devices["env_shards"] == [TINY.num_envs // NUM_DEVICES] * NUM_DEVICES
     assert four_devices["param_replicated"] and four_devices["param_copies_equal"]
+    assert four_devices["batched_step_envs"] == [TINY.num_envs // NUM_DEVICES]
     too_many, indivisible = four_devices["errors"]
     assert "num_devices=5" in too_many and "4 cpu device(s)" in too_many
     assert indivisible == "num_envs=10 is not divisible by the 4 devices; set num_devices"
