@@ -340,7 +340,8 @@ def test_heading_mode_carries_a_heading_and_is_off_in_evaluation(env):
     cfg = dataclasses.replace(env.cfg, commands=commands)
     assert not cfg.evaluation().commands.heading_command
     other = go1_env.make_env(cfg, env.terrain_cfg, jax.random.key(0), terrain_map=env.terrain)
-    state = jax.jit(go1_env.reset)(other.params, jax.random.key(3))
+    # The reset's episode start without mjx.forward (which only a compile would make cheap).
+    state = go1_env._new_episode(other.params, jax.random.key(3), 0, 0, forward=False)
     expected = go1_env._steer(other.params, state.command, state.heading, state.data.qpos)
     np.testing.assert_allclose(state.command, expected, atol=1e-6)
     out = jax.eval_shape(go1_env.step, other.params, state, jnp.zeros(12))

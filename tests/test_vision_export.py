@@ -223,7 +223,11 @@ def test_rollout_agrees_with_numpy_deploy_and_records_the_camera(eyes):
     assert np.ptp(depth[0, 0], axis=0).max() > 0.1  # rows differ: it sees the ground recede
 
     params = rollout.episode_params(env.params, jnp.asarray(commands[0]))
-    state = jax.jit(env_lib.reset)(params, jax.random.split(key, EPISODES)[0], 0, 0)
+    # env.reset without its mjx.forward (a compile of its own; the step recomputes everything
+    # from qpos and qvel): the same key split, spawn and camera.
+    episode_key = jax.random.split(jax.random.split(key, EPISODES)[0], 3)[2]
+    state = env_lib._with_depth(params, env_lib._new_episode(params, episode_key, 0, 0,
+                                                             forward=False))  # fmt: skip
     step = jax.jit(env_lib.step)
     numpy_policy = deploy.VisionPolicy.load(eyes["move"])
     h = numpy_policy.initial_state()
