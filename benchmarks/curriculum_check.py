@@ -107,12 +107,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         result = check(args.policy, args.terrain, args.envs, args.seconds, args.level, args.seed)
+        if args.json:
+            with open(args.json, "w") as f:
+                json.dump(result, f, indent=1)
     except (ValueError, OSError) as err:
         print(f"error: {str(err).splitlines()[0]}", file=sys.stderr)
         return 2
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(result, f, indent=1)
     return 0
 
 
