@@ -33,7 +33,7 @@ from catwalk_jax import terrain as terrain_lib
 def _first_end_levels(env: env_lib.Env, policy: rollout.JaxPolicy, num_envs: int, steps: int,
                       level: int, key: jax.Array) -> tuple[np.ndarray, np.ndarray]:
     """(level before [N], level after [N]: -1 where no episode ended) of each env's first end."""
-    params = env_lib.evaluation_params(env.params)
+    params = env.params  # nominal robot: `check` removed noise, randomization, pushes
 
     @jax.jit
     def run(key):

@@ -264,29 +264,15 @@ def _summary(resolved, state, metrics, wall_s, compile_s, steady_steps, steady_s
 
 
 def _export(trainer: Trainer, state, out_dir: str) -> None:
-    """Write the exported policy next to the run. A run outlives a failed export: the
-    actor's raw arrays are written instead (`save_actor_arrays`), to export later."""
+    """Write the exported policy next to the run. An actor export.py cannot write keeps the
+    run (its last checkpoint is saved) with a note on how to export it later."""
+    from catwalk_jax import export
+
     try:
-        from catwalk_jax import export
-
         export.export_from_train_state(trainer, state, os.path.join(out_dir, "policy.npz"))
-    except Exception as err:  # noqa: BLE001 (minutes of training must not be lost to it)
-        path = os.path.join(out_dir, "actor_arrays.npz")
-        save_actor_arrays(trainer, state, path)
-        reason = str(err).splitlines()[0] if str(err) else type(err).__name__
-        print(f"note: no policy.npz ({reason}); the actor's weights are in {path}", flush=True)
-
-
-def save_actor_arrays(trainer: Trainer, state, path: str) -> None:
-    """The actor's params and policy normalizer (seed 0) as a flat .npz keyed by tree path
-    (`actor/params/GRUCell_0/ir/kernel`, `normalizer/mean`, ...): a few MB where the
-    checkpoint, with the env state of every env, can be hundreds."""
-    tree = {"actor": state.params.actor, "normalizer": state.normalizer.policy}
-    if trainer.resolved.train.num_seeds > 1:
-        tree = jax.tree.map(lambda x: x[0], tree)
-    leaves = jax.tree_util.tree_flatten_with_path(jax.device_get(tree))[0]
-    name = lambda k: str(getattr(k, "key", getattr(k, "name", getattr(k, "idx", k))))  # noqa: E731
-    np.savez(path, **{"/".join(name(k) for k in keys): np.asarray(v) for keys, v in leaves})
+    except export.RecurrentExportError as err:
+        print(f"note: no policy.npz ({str(err).splitlines()[0]}); the checkpoint holds the "
+              f"policy: python -m catwalk_jax.export {out_dir}", flush=True)
 
 
 def _split_args(argv: list[str]) -> tuple[bool, list[str]]:
