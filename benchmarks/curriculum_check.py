@@ -64,9 +64,13 @@ def check(policy_path: str, terrain: str, num_envs: int, seconds: float, level: 
     base = rollout.env_config_from_meta(policy.meta)
     nominal = base.evaluation()
     terrain_cfg = terrain_lib.preset(terrain)
-    if level >= terrain_cfg.num_levels:
+    if level >= terrain_cfg.num_levels - 1:
+        # On the top level a promotion sends the robot to a random level, which a demotion
+        # cannot be told apart from.
         raise ValueError(f"--level {level}: terrain {terrain!r} has levels 0-"
-                         f"{terrain_cfg.num_levels - 1}")
+                         f"{terrain_cfg.num_levels - 1}, and the top one cannot be checked "
+                         f"(a promotion there goes to a random level); allowed: 0-"
+                         f"{terrain_cfg.num_levels - 2}")
     key_terrain, key_run = jax.random.split(jax.random.PRNGKey(seed))
     terrain_map = terrain_lib.make_terrain(terrain_cfg, key_terrain)
     steps = int(round(seconds / base.control_dt)) + 2
@@ -80,8 +84,7 @@ def check(policy_path: str, terrain: str, num_envs: int, seconds: float, level: 
         env = env_lib.make_env(cfg, terrain_cfg, key_terrain, terrain_map=terrain_map)
         before, after = _first_end_levels(env, policy, num_envs, steps, level, key_run)
         ended = after >= 0
-        shuffled = ended & (before == terrain_cfg.num_levels - 1)  # the top shuffles levels
-        up = int(np.sum(ended & ~shuffled & (after > before)))
+        up = int(np.sum(ended & (after > before)))
         down = int(np.sum(ended & (after < before)))
         n = int(np.sum(ended))
         out[mode] = {"episodes": n, "promoted": up, "demoted": down, "kept": n - up - down,

@@ -15,14 +15,17 @@
 # (default 14 / 13), then the benchmark with brax's PPO and PPO at 16,384 envs alone, then
 # the vision benchmark alone (limits BENCH_S / VBENCH_S seconds, default 330 / 120; 0 skips).
 # PLAN vision: vision_rough alone for VISION_MIN minutes (3072 envs), then the vision benchmark.
+# PLAN bench (what 2026-12-14's third lease left unmeasured): env at 16,384, our PPO at 4,096,
+# brax's PPO at 4,096 and our PPO at 16,384 (BENCH_S, default 540), then the vision benchmark
+# with PPO at 3,072 envs (VBENCH_S, default 300).
 # Order = priority: a lease may end early.
 # Expects PYTHONPATH to hold the carried wheels (see ../shared/device/wheels.sh).
 set -u
 C=/tmp/campaign
 PLAN=${2:-blind4}
 if [ "${1:-}" = start ]; then
-  case $PLAN in blind4|rough20|rough_vision|vision) ;;
-    *) echo "error: plan '$PLAN' unknown; allowed: blind4, rough20, rough_vision, vision" >&2
+  case $PLAN in blind4|rough20|rough_vision|vision|bench) ;;
+    *) echo "error: plan '$PLAN' unknown; allowed: blind4, rough20, rough_vision, vision, bench" >&2
        exit 2;; esac
   mkdir -p $C && rm -rf $C/src && mkdir $C/src
   cp -r catwalk_jax experiments benchmarks pyproject.toml $C/src/
@@ -30,7 +33,7 @@ if [ "${1:-}" = start ]; then
   { git rev-parse HEAD 2>/dev/null || cat COMMIT 2>/dev/null; } > $C/commit.txt
   git status --short > $C/git_status.txt 2>/dev/null || true
   setsid nohup env ROUGH_MIN=${ROUGH_MIN:-14} VISION_MIN=${VISION_MIN:-13} \
-    BENCH_S=${BENCH_S:-330} VBENCH_S=${VBENCH_S:-120} \
+    BENCH_S=${BENCH_S:-} VBENCH_S=${VBENCH_S:-} \
     bash $C/src/benchmarks/gpu_campaign.sh run $PLAN > $C/driver.log 2>&1 < /dev/null &
   sleep 2; echo "campaign $PLAN started (pid $!)"; exit 0
 fi
@@ -56,11 +59,11 @@ train() {  # name minutes mem_fraction overrides...
 nvidia-smi --query-gpu=timestamp,utilization.gpu,memory.used --format=csv -l 15 > $C/gpu_util.csv 2>&1 &
 UTIL_PID=$!
 
-bench_rough() {  # seconds [ppo batch sizes]
+bench_rough() {  # seconds [ppo batch sizes]; BENCH_ENVS: the raw env batch sizes
   local seconds=$1; shift
   note "bench blind_rough"
   XLA_PYTHON_CLIENT_MEM_FRACTION=0.85 timeout $seconds python3 -m catwalk_jax.bench \
-    experiment=blind_rough --batch-sizes 1024 4096 8192 16384 \
+    experiment=blind_rough --batch-sizes ${BENCH_ENVS:-1024 4096 8192 16384} \
     --ppo-batch-sizes ${@:-4096 8192} --env-steps 50 \
     --ppo-iterations 3 --brax-batch 4096 --out $C/bench.json > $C/bench.log 2>&1
   note "bench exit $?"
@@ -74,6 +77,9 @@ if [ $PLAN = rough_vision ]; then
   vision=$!
   wait $rough $vision  # not a bare `wait`: the nvidia-smi logger never ends
   [ ${BENCH_S:-330} -gt 0 ] && bench_rough ${BENCH_S:-330} 4096 16384
+elif [ $PLAN = bench ]; then
+  BENCH_ENVS=16384 bench_rough ${BENCH_S:-540} 4096 16384
+  VBENCH_S=${VBENCH_S:-300} VBENCH_PPO=3072
 elif [ $PLAN = vision ]; then  # VISION_MIN=0: the benchmark alone
   [ "${VISION_MIN:-13}" != 0 ] && train vision_rough ${VISION_MIN:-13} 0.85 ppo.num_envs=3072
 elif [ $PLAN = rough20 ]; then
@@ -92,8 +98,9 @@ else
 fi
 
 note "bench vision_rough"
+# VBENCH_PPO: the raw env batch sizes (plan bench: 3072 alone, so the PPO compile fits).
 [ ${VBENCH_S:-120} -gt 0 ] && XLA_PYTHON_CLIENT_MEM_FRACTION=0.85 timeout ${VBENCH_S:-120} python3 -m catwalk_jax.bench experiment=vision_rough \
-  --batch-sizes 1024 3072 --ppo-batch-sizes 3072 --env-steps 20 --ppo-iterations 1 \
+  --batch-sizes ${VBENCH_PPO:-1024 3072} --ppo-batch-sizes 3072 --env-steps 20 --ppo-iterations 1 \
   --brax-batch 0 --out $C/bench_vision.json > $C/bench_vision.log 2>&1
 note "bench vision exit $?"
 kill $UTIL_PID 2>/dev/null

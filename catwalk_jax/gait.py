@@ -48,6 +48,8 @@ steps valid; a *stride* of leg i runs from one touchdown to the next, with no in
   cost of transport  CoT = sum |tau * qd| / (m g |v_xy|), summed over valid steps (mechanical
                      CoT, Fu et al. 2021 "Minimizing energy consumption leads to gaits").
   tracking error     mean |v_xy^cmd - v_xy| (m/s) and |w^cmd - w_yaw| (rad/s), yaw frame.
+  tracking term      mean exp(-err^2 / 0.25) of the same errors: the training reward's
+                     tracking kernel (Table I), as a share of its maximum 1.
   falls              episodes with a fall flag; success rate = share of episodes without one.
 """
 
@@ -58,6 +60,8 @@ import math
 from typing import Mapping
 
 import numpy as np
+
+TRACKING_SIGMA = 0.25  # the reward's kernel width (env_types.EnvConfig.tracking_sigma)
 from flax import struct
 
 LEGS = ("FR", "FL", "RR", "RL")  # the project's joint and foot order (model.LEGS)
@@ -425,6 +429,10 @@ def _body_metrics(record: GaitRecord) -> dict[str, float]:
     cmd = np.asarray(record.command)
     s["track_err_xy"] = _vmean(np.linalg.norm(cmd[..., :2] - lin[..., :2], axis=-1), valid)
     s["track_err_yaw"] = _vmean(np.abs(cmd[..., 2] - np.asarray(record.yaw_rate)), valid)
+    err_xy_sq = np.sum(np.square(cmd[..., :2] - lin[..., :2]), axis=-1)
+    s["track_term_xy"] = _vmean(np.exp(-err_xy_sq / TRACKING_SIGMA), valid)
+    s["track_term_yaw"] = _vmean(
+        np.exp(-np.square(cmd[..., 2] - np.asarray(record.yaw_rate)) / TRACKING_SIGMA), valid)
     s["peak_force_bw_scale"] = 1.0 / (float(mass.mean()) * G)
     return s
 

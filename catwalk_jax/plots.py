@@ -278,6 +278,8 @@ TABLE_ROWS = (
     ("success_rate", "success rate", "{:.0%}", 1),
     ("track_err_xy", "tracking error xy (m/s)", "{:.3f}", -1),
     ("track_err_yaw", "tracking error yaw (rad/s)", "{:.3f}", -1),
+    ("track_term_xy", "lin tracking term (share of max)", "{:.3f}", 1),
+    ("track_term_yaw", "yaw tracking term (share of max)", "{:.3f}", 1),
     *((f"gait_share_{g}", f"{g.replace('_', '-')} strides", "{:.0%}",
        -1 if g in ("pronk", "three_legged") else 0) for g in GAITS),  # fmt: skip
     ("flight_share", "flight (no foot down)", "{:.1%}", -1),

@@ -169,9 +169,10 @@ def eval_env_config(
     cfg: env_lib.EnvConfig, seconds: float, noise: bool = False, dr: bool = False,
     pushes: bool = False, physics_dt: float | None = None,
 ) -> env_lib.EnvConfig:
-    """`cfg` for evaluation: no time-out within `seconds`, no curriculum, and observation
-    noise, domain randomization and pushes statically removed unless asked for; the physics
-    step replaced by `physics_dt` where given (the PD law still runs at every physics step)."""
+    """`cfg` for evaluation: no time-out within `seconds`, no curriculum, the commanded yaw
+    rate held fixed (no heading commands), and observation noise, domain randomization and
+    pushes statically removed unless asked for; the physics step replaced by `physics_dt`
+    where given (the PD law still runs at every physics step)."""
     nominal = cfg.evaluation()
     rand = cfg.randomization if dr else nominal.randomization
     push = cfg.randomization.push_vel_xy if pushes else 0.0
@@ -179,6 +180,7 @@ def eval_env_config(
         cfg,
         episode_length_s=float(seconds) + 1.0,  # the rollout stops before any time-out
         curriculum=False,
+        commands=nominal.commands,
         noise=cfg.noise if noise else nominal.noise,
         randomization=dataclasses.replace(rand, push_vel_xy=push),
         physics_dt=cfg.physics_dt if physics_dt is None else float(physics_dt),

@@ -233,13 +233,22 @@ def _evaluate(cfg: config_lib.TrainConfig, out_dir: str) -> None:
     print(f"gait report: {os.path.join(out_dir, 'eval', 'report.md')}", flush=True)
 
 
-def shipped_policies() -> dict[str, str]:
-    """{name: path} of the trained policies that ship with the package."""
+def shipped_policies(recurrent: bool = False) -> dict[str, str]:
+    """{name: path} of the trained policies that ship with the package: the blind MLP ones, and
+    with `recurrent` also the vision ones (they need the depth camera: no C MuJoCo play, and
+    their CPU evaluation is slow, so the flat-ground comparisons leave them out)."""
     folder = os.path.join(os.path.dirname(__file__), "policies")
     if not os.path.isdir(folder):
         return {}
-    return {name[:-4]: os.path.join(folder, name) for name in sorted(os.listdir(folder))
-            if name.endswith(".npz")}
+    paths = {name[:-4]: os.path.join(folder, name) for name in sorted(os.listdir(folder))
+             if name.endswith(".npz")}
+    return {name: path for name, path in paths.items()
+            if recurrent or not _header(path).get("recurrent", False)}
+
+
+def _header(path: str) -> dict:
+    with np.load(path) as f:
+        return json.loads(f["meta"].tobytes().decode("utf-8"))
 
 
 def _mesh(num_devices: int, num_envs: int):

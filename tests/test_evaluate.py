@@ -65,6 +65,12 @@ def test_env_config_round_trips_through_the_policy_file(policies):
     assert cfg.noise.level == 0.0 and cfg.randomization.push_vel_xy == 0.0
     assert not cfg.randomization.friction and not cfg.curriculum
     assert cfg.episode_length_s > 3.0
+    # A policy trained with heading commands is evaluated on the fixed yaw-rate commands.
+    heading = env_lib.EnvConfig(commands=env_lib.CommandConfig(heading_command=True))
+    for kwargs in ({}, {"noise": True, "dr": True, "pushes": True}):
+        cfg = rollout.eval_env_config(heading, seconds=3.0, **kwargs)
+        assert cfg.commands.heading_command is False
+        assert cfg.commands == env_lib.EnvConfig().commands
 
 
 def test_episode_ends_stop_alive_at_the_first_end():

@@ -192,6 +192,8 @@ def test_cost_of_transport_and_tracking_on_constructed_case():
     assert s["power_mean"] == pytest.approx(12.0)
     assert s["track_err_xy"] == pytest.approx(0.3)
     assert s["track_err_yaw"] == pytest.approx(0.2)
+    assert s["track_term_xy"] == pytest.approx(np.exp(-0.09 / 0.25))
+    assert s["track_term_yaw"] == pytest.approx(np.exp(-0.04 / 0.25))
 
 
 def test_posture_touchdown_and_force_metrics():

@@ -14,17 +14,21 @@ SHIPPED = train.shipped_policies()
 EXPECTED = {"blind_flat_baseline", "blind_flat_shaped", "blind_rough", "isaaclab_like"}
 
 
+def _check_provenance(name, path, meta):
+    assert meta["experiment"] == name and meta["commit"], name
+    assert meta["training"]["card"].startswith("NVIDIA"), name
+    assert meta["training"]["env_steps"] > 10_000_000, name
+    with open(path[:-4] + ".yaml") as f:
+        assert f"experiment: {name}" in f.read()
+
+
 def test_the_four_blind_policies_ship_with_config_and_provenance():
     assert set(SHIPPED) == EXPECTED
     for name, path in SHIPPED.items():
         assert os.path.getsize(path) < 2_000_000, name  # small files only
         policy = deploy.Policy.load(path)
         meta = policy.meta
-        assert meta["experiment"] == name and meta["commit"], name
-        assert meta["training"]["card"].startswith("NVIDIA"), name
-        assert meta["training"]["env_steps"] > 10_000_000, name
-        with open(path[:-4] + ".yaml") as f:
-            assert f"experiment: {name}" in f.read()
+        _check_provenance(name, path, meta)
         obs = np.zeros(meta["obs_size"], np.float32)
         obs[8] = -1.0  # gravity straight down in the body frame
         action = policy.act(obs)
@@ -41,3 +45,20 @@ def test_shipped_flat_policy_walks_20s_in_c_mujoco(tmp_path):
     assert metrics["falls"] == 0
     assert metrics["track_err_xy"] < 0.15
     assert metrics["scalars"]["speed_mean"] == pytest.approx(0.5, abs=0.1)
+
+
+def test_the_vision_policy_ships_and_steps_in_numpy():
+    """Listed only on request (it needs the depth camera), with provenance, and it acts."""
+    everything = train.shipped_policies(recurrent=True)
+    assert set(everything) == EXPECTED | {"vision_rough"}
+    path = everything["vision_rough"]
+    assert os.path.getsize(path) < 3_000_000
+    policy = deploy.Policy.load(path)
+    assert type(policy) is deploy.VisionPolicy and policy.meta["recurrent"]
+    _check_provenance("vision_rough", path, policy.meta)
+    obs = np.zeros(policy.meta["obs_size"], np.float32)
+    obs[8] = -1.0
+    depth = np.full(policy.meta["depth_shape"], 1.5, np.float32)
+    state, action = policy.step(policy.initial_state(), obs, depth)
+    assert state.shape == (policy.gru_size,) and np.any(state != 0)
+    assert action.shape == (12,) and np.all(np.isfinite(action))

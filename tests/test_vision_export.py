@@ -146,9 +146,12 @@ def test_header_records_network_camera_and_no_estimator(tmp_path):
     # The camera round-trips into the EnvConfig the evaluation env is built from.
     cfg = rollout.env_config_from_meta(m)
     assert cfg.depth == CAMERA and cfg == env_lib.EnvConfig(depth=CAMERA)
-    # Blind files: the shipped ones (no "network" field) still load as the MLP Policy.
-    shipped = deploy.Policy.load(train.shipped_policies()["blind_rough"])
-    assert type(shipped) is deploy.Policy and "network" not in shipped.meta
+    # Blind files, with "network": "mlp" or from before the field existed, load as the MLP Policy.
+    blind = train.shipped_policies()["blind_rough"]
+    old = rewrite_policy(blind, str(tmp_path / "old.npz"), meta_change=lambda m: m.pop("network"))
+    for path, network in ((blind, "mlp"), (old, None)):
+        shipped = deploy.Policy.load(path)
+        assert type(shipped) is deploy.Policy and shipped.meta.get("network") == network
 
 
 def _swap_kernel(arrays):

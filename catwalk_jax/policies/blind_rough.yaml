@@ -5,7 +5,7 @@ num_devices: 0
 iterations: 100000
 chunk_iterations: 25
 checkpoint_every: 0
-time_limit_min: 7.5
+time_limit_min: 12.0
 out_dir: /tmp/campaign/runs/blind_rough
 resume: ''
 progress: false
@@ -16,6 +16,7 @@ eval_seconds: 10.0
 eval_shipped: true
 env:
   control_dt: 0.02
+  physics_dt: null
   episode_length_s: 20.0
   action_scale: 0.25
   action_clip: 10.0
@@ -34,6 +35,8 @@ env:
     resample_s: 10.0
     standing_share: 0.1
     min_lin_vel: 0.2
+    heading_command: true
+    heading_stiffness: 0.5
   noise:
     level: 1.0
     lin_vel: 0.1

@@ -1,0 +1,102 @@
+"""Ship a GPU run's policy: copy it into catwalk_jax/policies/ with its provenance in the header.
+
+A campaign run folder (`benchmarks/gpu_campaign.sh`, packed by `gpu_collect.sh`) holds
+`policy.npz`, `config.yaml` and `summary.json`. This writes `NAME.npz` (the header gains the
+commit the campaign ran and a `training` record: command, card, wall time, throughput and the
+final training figures) and `NAME.yaml` (the resolved config), and refuses to overwrite either
+without --overwrite.
+
+    python benchmarks/ship_policy.py /tmp/res/runs/blind_rough --name blind_rough \
+        --commit d4a7b6b --command "python -m catwalk_jax.train experiment=blind_rough ..." \
+        --shared-with vision_rough --overwrite
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import pathlib
+import shutil
+import sys
+
+import numpy as np
+
+POLICY_DIR = pathlib.Path(__file__).resolve().parents[1] / "catwalk_jax" / "policies"
+FINAL_FIGURES = {  # header key: summary.json final_metrics key
+    "final_episode_return": "episode/return",
+    "final_episode_length": "episode/length",
+    "final_terrain_level": "env/terrain/level",
+    "final_upper_share": "env/terrain/upper_share",
+    "final_tracking_lin_vel_per_step": "env/reward/tracking_lin_vel",
+    "final_tracking_ang_vel_per_step": "env/reward/tracking_ang_vel",
+}
+
+
+class ShipError(ValueError):
+    """A bad argument or run folder: one line, exit 2."""
+
+
+def training_record(summary: dict, command: str, shared_with: list[str], date: str) -> dict:
+    final = summary.get("final_metrics", {})
+    record = {
+        "command": command, "card": summary.get("device"), "shared_gpu_with": shared_with,
+        "wall_s": summary.get("wall_s"), "iterations": summary.get("iterations"),
+        "env_steps": summary.get("env_steps"),
+        "steady_env_steps_per_s": round(float(summary.get("steady_env_steps_per_s", 0.0)), 1),
+    }
+    for key, metric in FINAL_FIGURES.items():
+        if metric in final:
+            record[key] = round(float(final[metric]), 5)
+    record["date"] = date
+    return record
+
+
+def ship(run_dir: pathlib.Path, name: str, commit: str, command: str, shared_with: list[str],
+         date: str, out_dir: pathlib.Path = POLICY_DIR, overwrite: bool = False) -> pathlib.Path:
+    sources = {f: run_dir / f for f in ("policy.npz", "config.yaml", "summary.json")}
+    missing = [str(p) for p in sources.values() if not p.is_file()]
+    if missing:
+        raise ShipError(f"run folder {run_dir} lacks {', '.join(missing)}")
+    targets = [out_dir / f"{name}.npz", out_dir / f"{name}.yaml"]
+    existing = [str(p) for p in targets if p.exists()]
+    if existing and not overwrite:
+        raise ShipError(f"{', '.join(existing)} already there; pass --overwrite to replace it")
+    summary = json.loads(sources["summary.json"].read_text())
+    with np.load(sources["policy.npz"]) as f:
+        arrays = {k: f[k] for k in f.files}
+    meta = json.loads(arrays["meta"].tobytes().decode())
+    meta["commit"] = commit
+    meta["training"] = training_record(summary, command, shared_with, date)
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode("utf-8"), np.uint8)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tmp = out_dir / f".{name}.npz.tmp.npz"
+    np.savez(tmp, **arrays)
+    tmp.replace(targets[0])
+    shutil.copyfile(sources["config.yaml"], targets[1])
+    return targets[0]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("run_dir", type=pathlib.Path)
+    parser.add_argument("--name", required=True, help="policy name, e.g. blind_rough")
+    parser.add_argument("--commit", required=True, help="commit the campaign's snapshot came from")
+    parser.add_argument("--command", required=True, help="the training command that ran")
+    parser.add_argument("--shared-with", nargs="*", default=[], help="runs sharing the GPU")
+    parser.add_argument("--date", default=datetime.date.today().isoformat())
+    parser.add_argument("--out-dir", type=pathlib.Path, default=POLICY_DIR)
+    parser.add_argument("--overwrite", action="store_true")
+    args = parser.parse_args(argv)
+    try:
+        path = ship(args.run_dir, args.name, args.commit, args.command, args.shared_with,
+                    args.date, args.out_dir, args.overwrite)
+    except ShipError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(f"wrote {path} ({path.stat().st_size:,} bytes) and {path.with_suffix('.yaml').name}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,70 @@
+"""benchmarks/ship_policy.py: a campaign run's policy lands with its provenance, nothing clobbered."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import pathlib
+import shutil
+
+import numpy as np
+import pytest
+
+from catwalk_jax import deploy, train
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+_spec = importlib.util.spec_from_file_location("ship_policy", ROOT / "benchmarks" / "ship_policy.py")
+ship_policy = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(ship_policy)
+
+
+@pytest.fixture
+def run_dir(tmp_path):
+    """A campaign-like run folder: policy.npz, config.yaml, summary.json."""
+    run = tmp_path / "runs" / "blind_rough"
+    run.mkdir(parents=True)
+    src = train.shipped_policies()["blind_rough"]
+    shutil.copyfile(src, run / "policy.npz")
+    shutil.copyfile(src[:-4] + ".yaml", run / "config.yaml")
+    summary = {"device": "NVIDIA H100 80GB HBM3", "wall_s": 725.8, "iterations": 1050,
+               "env_steps": 206438400, "steady_env_steps_per_s": 307804.83,
+               "final_metrics": {"env/terrain/level": 5.996, "env/terrain/upper_share": 0.4999,
+                                 "episode/return": 84.34, "env/reward/tracking_lin_vel": 0.084}}
+    (run / "summary.json").write_text(json.dumps(summary))
+    return run
+
+
+def test_ship_writes_header_provenance_and_config(run_dir, tmp_path):
+    out = tmp_path / "policies"
+    code = ship_policy.main([str(run_dir), "--name", "blind_rough", "--commit", "abc1234",
+                             "--command", "python -m catwalk_jax.train experiment=blind_rough",
+                             "--shared-with", "vision_rough", "--date", "2026-12-14",
+                             "--out-dir", str(out)])
+    assert code == 0
+    meta = deploy.Policy.load(str(out / "blind_rough.npz")).meta
+    assert meta["commit"] == "abc1234"
+    training = meta["training"]
+    assert training["card"] == "NVIDIA H100 80GB HBM3"
+    assert training["shared_gpu_with"] == ["vision_rough"]
+    assert training["steady_env_steps_per_s"] == 307804.8
+    assert training["final_upper_share"] == pytest.approx(0.4999)
+    assert training["command"].endswith("experiment=blind_rough")
+    assert (out / "blind_rough.yaml").read_text() == (run_dir / "config.yaml").read_text()
+    with np.load(run_dir / "policy.npz") as a, np.load(out / "blind_rough.npz") as b:
+        assert np.array_equal(a["layer0_w"], b["layer0_w"])
+
+
+def test_ship_refuses_to_overwrite_and_names_missing_files(run_dir, tmp_path, capsys):
+    out = tmp_path / "policies"
+    out.mkdir()
+    (out / "blind_rough.npz").write_bytes(b"keep me")
+    args = [str(run_dir), "--name", "blind_rough", "--commit", "c", "--command", "x",
+            "--out-dir", str(out)]
+    assert ship_policy.main(args) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert (out / "blind_rough.npz").read_bytes() == b"keep me"
+    (run_dir / "summary.json").unlink()
+    assert ship_policy.main([*args, "--overwrite"]) == 2
+    err = capsys.readouterr().err
+    assert "summary.json" in err and len(err.strip().splitlines()) == 1
+    assert (out / "blind_rough.npz").read_bytes() == b"keep me"
