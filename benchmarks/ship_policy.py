@@ -22,6 +22,8 @@ import sys
 
 import numpy as np
 
+from catwalk_jax import deploy
+
 POLICY_DIR = pathlib.Path(__file__).resolve().parents[1] / "catwalk_jax" / "policies"
 FINAL_FIGURES = {  # header key: summary.json final_metrics key
     "final_episode_return": "episode/return",
@@ -62,10 +64,13 @@ def ship(run_dir: pathlib.Path, name: str, commit: str, command: str, shared_wit
     existing = [str(p) for p in targets if p.exists()]
     if existing and not overwrite:
         raise ShipError(f"{', '.join(existing)} already there; pass --overwrite to replace it")
+    try:
+        meta = deploy.read_meta(str(sources["policy.npz"]))
+    except deploy.PolicyFileError as err:
+        raise ShipError(str(err)) from None
     summary = json.loads(sources["summary.json"].read_text())
     with np.load(sources["policy.npz"]) as f:
         arrays = {k: f[k] for k in f.files}
-    meta = json.loads(arrays["meta"].tobytes().decode())
     meta["commit"] = commit
     meta["training"] = training_record(summary, command, shared_with, date)
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode("utf-8"), np.uint8)

@@ -196,6 +196,12 @@ def _open(path: str):
     return archive
 
 
+def read_meta(path: str) -> dict:
+    """A policy file's checked header alone (no weights); a bad file raises PolicyFileError."""
+    with _open(path) as archive:
+        return _read_meta(archive, path)
+
+
 class _Actuation:
     """What every policy file says about the robot's side: action clip, targets, PD law."""
 

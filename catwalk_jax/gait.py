@@ -60,10 +60,9 @@ import math
 from typing import Mapping
 
 import numpy as np
-
-TRACKING_SIGMA = 0.25  # the reward's kernel width (env_types.EnvConfig.tracking_sigma)
 from flax import struct
 
+TRACKING_SIGMA = 0.25  # the reward's kernel width (env_types.EnvConfig.tracking_sigma)
 LEGS = ("FR", "FL", "RR", "RL")  # the project's joint and foot order (model.LEGS)
 FRONT_PAIR, REAR_PAIR = (1, 0), (3, 2)  # (left, right) leg indices
 G = 9.81

@@ -30,8 +30,8 @@ import numpy as np
 
 from catwalk_jax import checkpoint as ckpt
 from catwalk_jax import config as config_lib
+from catwalk_jax import deploy, parallel, ppo
 from catwalk_jax import env as env_lib
-from catwalk_jax import parallel, ppo
 from catwalk_jax.config import ConfigError
 
 EXIT_USAGE = 2
@@ -243,12 +243,7 @@ def shipped_policies(recurrent: bool = False) -> dict[str, str]:
     paths = {name[:-4]: os.path.join(folder, name) for name in sorted(os.listdir(folder))
              if name.endswith(".npz")}
     return {name: path for name, path in paths.items()
-            if recurrent or not _header(path).get("recurrent", False)}
-
-
-def _header(path: str) -> dict:
-    with np.load(path) as f:
-        return json.loads(f["meta"].tobytes().decode("utf-8"))
+            if recurrent or not deploy.read_meta(path).get("recurrent", False)}
 
 
 def _mesh(num_devices: int, num_envs: int):

@@ -68,3 +68,15 @@ def test_ship_refuses_to_overwrite_and_names_missing_files(run_dir, tmp_path, ca
     err = capsys.readouterr().err
     assert "summary.json" in err and len(err.strip().splitlines()) == 1
     assert (out / "blind_rough.npz").read_bytes() == b"keep me"
+
+
+def test_ship_refuses_a_damaged_policy_file_in_one_line(run_dir, tmp_path, capsys):
+    (run_dir / "policy.npz").write_bytes(b"not an archive")
+    out = tmp_path / "policies"
+    args = [str(run_dir), "--name", "blind_rough", "--commit", "c", "--command", "x",
+            "--out-dir", str(out)]
+    assert ship_policy.main(args) == 2
+    err = capsys.readouterr().err
+    assert "cannot read policy file" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists() or not any(out.iterdir())
+
