@@ -18,14 +18,18 @@
 # PLAN bench (what 2026-12-14's third lease left unmeasured): env at 16,384, our PPO at 4,096,
 # brax's PPO at 4,096 and our PPO at 16,384 (BENCH_S, default 540), then the vision benchmark
 # with PPO at 3,072 envs (VBENCH_S, default 300).
+# PLAN finish (what #7 still lacks): the `bench` plan's benchmark (BENCH_S, default 480), then
+# blind_flat_baseline, blind_flat_shaped (4,096 envs) and isaaclab_like (8,192 envs, heading
+# commands) side by side until the deadline: epoch seconds in $C/deadline (a later device call
+# writes it once the lease's time left is known), else DEADLINE_S (default 1300) after the start.
 # Order = priority: a lease may end early.
 # Expects PYTHONPATH to hold the carried wheels (see ../shared/device/wheels.sh).
 set -u
 C=/tmp/campaign
 PLAN=${2:-blind4}
 if [ "${1:-}" = start ]; then
-  case $PLAN in blind4|rough20|rough_vision|vision|bench) ;;
-    *) echo "error: plan '$PLAN' unknown; allowed: blind4, rough20, rough_vision, vision, bench" >&2
+  case $PLAN in blind4|rough20|rough_vision|vision|bench|finish) ;;
+    *) echo "error: plan '$PLAN' unknown; allowed: blind4, rough20, rough_vision, vision, bench, finish" >&2
        exit 2;; esac
   mkdir -p $C && rm -rf $C/src && mkdir $C/src
   cp -r catwalk_jax experiments benchmarks pyproject.toml $C/src/
@@ -33,12 +37,13 @@ if [ "${1:-}" = start ]; then
   { git rev-parse HEAD 2>/dev/null || cat COMMIT 2>/dev/null; } > $C/commit.txt
   git status --short > $C/git_status.txt 2>/dev/null || true
   setsid nohup env ROUGH_MIN=${ROUGH_MIN:-14} VISION_MIN=${VISION_MIN:-13} \
-    BENCH_S=${BENCH_S:-} VBENCH_S=${VBENCH_S:-} \
+    BENCH_S=${BENCH_S:-} VBENCH_S=${VBENCH_S:-} DEADLINE_S=${DEADLINE_S:-1300} \
     bash $C/src/benchmarks/gpu_campaign.sh run $PLAN > $C/driver.log 2>&1 < /dev/null &
   sleep 2; echo "campaign $PLAN started (pid $!)"; exit 0
 fi
 
 cd $C/src
+STARTED=$(date +%s)
 export PYTHONPATH=/tmp/site:$C/src PYTHONUNBUFFERED=1 JAX_DEFAULT_MATMUL_PRECISION=highest
 export JAX_COMPILATION_CACHE_DIR=$C/jax_cache
 LOG=$C/log.txt
@@ -80,6 +85,21 @@ if [ $PLAN = rough_vision ]; then
 elif [ $PLAN = bench ]; then
   BENCH_ENVS=16384 bench_rough ${BENCH_S:-540} 4096 16384
   VBENCH_S=${VBENCH_S:-300} VBENCH_PPO=3072
+elif [ $PLAN = finish ]; then
+  BENCH_ENVS=16384 bench_rough ${BENCH_S:-480} 4096 16384
+  VBENCH_S=${VBENCH_S:-0}
+  deadline=$(cat $C/deadline 2>/dev/null || echo $(( STARTED + ${DEADLINE_S:-1300} )))
+  # 100 s: the 40 s stagger, compile-to-exit overrun (~30 s) and packing the results
+  minutes=$(awk -v s=$(( deadline - $(date +%s) - 100 )) 'BEGIN { printf "%.1f", s / 60 }')
+  note "deadline $deadline: $minutes min for the three runs"
+  if awk -v m=$minutes 'BEGIN { exit !(m >= 3) }'; then
+    train blind_flat_baseline $minutes 0.25 ppo.num_envs=4096 &
+    flat=$!; sleep 20
+    train blind_flat_shaped $minutes 0.25 ppo.num_envs=4096 &
+    shaped=$!; sleep 20
+    train isaaclab_like $minutes 0.4 ppo.num_envs=8192 &
+    wait $flat $shaped $!  # not a bare `wait`: the nvidia-smi logger never ends
+  fi
 elif [ $PLAN = vision ]; then  # VISION_MIN=0: the benchmark alone
   [ "${VISION_MIN:-13}" != 0 ] && train vision_rough ${VISION_MIN:-13} 0.85 ppo.num_envs=3072
 elif [ $PLAN = rough20 ]; then
@@ -97,11 +117,14 @@ else
   wait "${pids[@]}"  # not a bare `wait`: the nvidia-smi logger never ends
 fi
 
-note "bench vision_rough"
-# VBENCH_PPO: the raw env batch sizes (plan bench: 3072 alone, so the PPO compile fits).
-[ ${VBENCH_S:-120} -gt 0 ] && XLA_PYTHON_CLIENT_MEM_FRACTION=0.85 timeout ${VBENCH_S:-120} python3 -m catwalk_jax.bench experiment=vision_rough \
-  --batch-sizes ${VBENCH_PPO:-1024 3072} --ppo-batch-sizes 3072 --env-steps 20 --ppo-iterations 1 \
-  --brax-batch 0 --out $C/bench_vision.json > $C/bench_vision.log 2>&1
-note "bench vision exit $?"
+if [ ${VBENCH_S:-120} -gt 0 ]; then
+  note "bench vision_rough"
+  # VBENCH_PPO: the raw env batch sizes (plan bench: 3072 alone, so the PPO compile fits).
+  XLA_PYTHON_CLIENT_MEM_FRACTION=0.85 timeout ${VBENCH_S:-120} python3 -m catwalk_jax.bench \
+    experiment=vision_rough --batch-sizes ${VBENCH_PPO:-1024 3072} --ppo-batch-sizes 3072 \
+    --env-steps 20 --ppo-iterations 1 --brax-batch 0 --out $C/bench_vision.json \
+    > $C/bench_vision.log 2>&1
+  note "bench vision exit $?"
+fi
 kill $UTIL_PID 2>/dev/null
 touch $C/DONE

@@ -5,5 +5,8 @@ chunk_iterations: 25
 checkpoint_every: 250
 terrain:
   preset: isaaclab_like
+env:
+  commands:
+    heading_command: true   # as legged_gym/IsaacLab's rough-terrain task; straight paths
 ppo:
   num_envs: 4096
