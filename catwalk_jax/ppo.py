@@ -29,25 +29,31 @@ Conventions:
     mesh each device holds B / D envs; gradients, advantage and normalizer statistics, the KL
     and the metrics are averaged (or summed) over the axis, so every device keeps the same
     replicated parameters. Without `axis_name` none of this code runs.
+
+The pure pieces the step composes (parameter and rollout records, GAE, the loss, the adaptive
+learning rate) live in losses.py; ppo.compute_gae, ppo.ppo_loss, ... name the same functions.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import optax
 from flax import struct
 
+from catwalk_jax import losses
 from catwalk_jax import networks as nets
 from catwalk_jax import networks_vision as nets_vision
 from catwalk_jax import normalization as norm
+from catwalk_jax.losses import (  # noqa: F401  (re-exported: ppo.compute_gae, ppo.ppo_loss, ...)
+    ActorCriticParams, Metrics, Transition, adaptive_lr, compute_gae, ppo_loss,
+)
 from catwalk_jax.ppo_config import LR_SCHEDULES, PPOConfig, PPOHyper, batch_hyper  # noqa: F401
 from catwalk_jax.types import Observation, ResetFn, StepFn, batched_step
 
-Metrics = dict[str, jax.Array]
 
 # ==========================================================================================
 # NETWORKS (the configs, PPOConfig and PPOHyper, live in ppo_config.py)
@@ -76,12 +82,6 @@ def make_networks(config: PPOConfig, sizes: EnvSizes) -> nets.ActorCritic:
 
 
 @struct.dataclass
-class ActorCriticParams:
-    actor: Any
-    critic: Any
-
-
-@struct.dataclass
 class TrainState:
     """Everything one train step reads and writes. Per-env fields have a leading [B] axis."""
 
@@ -97,160 +97,6 @@ class TrainState:
     iteration: jax.Array  # [] int32 train steps done
     env_steps: jax.Array  # [] int32 env steps done (wraps past 2^31)
     hyper: PPOHyper
-
-
-class Transition(NamedTuple):
-    """One rollout step; in the rollout every field has leading axes [T, B]."""
-
-    obs: Observation  # raw (unnormalized) observation the action was taken from
-    carry: Any  # actor carry before the step
-    action: jax.Array  # [A]
-    log_prob: jax.Array  # []
-    mean: jax.Array  # [A] behaviour policy, for the KL
-    std: jax.Array  # [A]
-    value: jax.Array  # [] V(obs)
-    next_value: jax.Array  # [] V(final_obs): the bootstrap value
-    reward: jax.Array  # []
-    terminated: jax.Array  # [] bool
-    truncated: jax.Array  # [] bool
-
-
-# ==========================================================================================
-# PURE PIECES
-# ==========================================================================================
-
-
-def compute_gae(
-    rewards: jax.Array,
-    values: jax.Array,
-    next_values: jax.Array,
-    terminated: jax.Array,
-    truncated: jax.Array,
-    gamma: jax.Array | float,
-    gae_lambda: jax.Array | float,
-) -> tuple[jax.Array, jax.Array]:
-    """Generalized advantage estimation, time-major.
-
-    delta_t = r_t + gamma * (1 - terminated_t) * V(final_obs_t) - V(obs_t)
-    A_t     = delta_t + gamma * lambda * (1 - done_t) * A_{t+1},   done = terminated | truncated
-
-    V(final_obs_t) equals V(obs_{t+1}) unless the env reset, so this is ordinary GAE that
-    bootstraps on time-outs, not on terminal states, and stops at every episode boundary.
-
-    Args:
-      rewards, values, next_values: [T, B] float.
-      terminated, truncated: [T, B] bool.
-      gamma, gae_lambda: scalars.
-
-    Returns:
-      advantages [T, B] and value targets (advantages + values) [T, B].
-    """
-    not_terminated = 1.0 - terminated.astype(values.dtype)
-    not_done = 1.0 - (terminated | truncated).astype(values.dtype)
-    deltas = rewards + gamma * not_terminated * next_values - values
-
-    def backward(adv_next, x):
-        delta, cont = x
-        adv = delta + gamma * gae_lambda * cont * adv_next
-        return adv, adv
-
-    _, advantages = jax.lax.scan(
-        backward, jnp.zeros_like(values[0]), (deltas, not_done), reverse=True
-    )
-    return advantages, advantages + values
-
-
-def _standardize(x: jax.Array, axis_name: str | None = None) -> jax.Array:
-    if axis_name is None:
-        return (x - jnp.mean(x)) / (jnp.std(x) + 1e-8)
-    # Moments of the global batch: every device holds the same number of samples.
-    mean = jax.lax.pmean(jnp.mean(x), axis_name)
-    var = jax.lax.pmean(jnp.mean(jnp.square(x - mean)), axis_name)
-    return (x - mean) / (jnp.sqrt(var) + 1e-8)
-
-
-def _pmean(tree: Any, axis_name: str | None) -> Any:
-    return tree if axis_name is None else jax.lax.pmean(tree, axis_name)
-
-
-def adaptive_lr(lr: jax.Array, kl: jax.Array, hyper: PPOHyper) -> jax.Array:
-    """rsl_rl's rule: shrink by 1.5 above 2 * desired_kl, grow by 1.5 below desired_kl / 2."""
-    lr = jnp.where(kl > 2.0 * hyper.desired_kl, jnp.maximum(hyper.min_lr, lr / 1.5), lr)
-    grow = (kl < 0.5 * hyper.desired_kl) & (kl > 0.0)
-    return jnp.where(grow, jnp.minimum(hyper.max_lr, lr * 1.5), lr)
-
-
-def ppo_loss(
-    params: ActorCriticParams,
-    normalizer: norm.ObsNormalizer,
-    batch: Transition,
-    advantages: jax.Array,
-    returns: jax.Array,
-    hyper: PPOHyper,
-    networks: nets.ActorCritic,
-    config: PPOConfig,
-    axis_name: str | None = None,
-) -> tuple[jax.Array, Metrics]:
-    """PPO loss on a flat minibatch: every field of `batch` has a leading [N] axis.
-
-    A recurrent actor's minibatch is [T, N] env sequences instead: the actor is re-unrolled
-    from the stored carry at t = 0, reset after every step that ended an episode, and its
-    estimator loss (if any) is added times `hyper.estimator_coef`.
-
-    With `axis_name` the minibatch is this device's part of a global one; only the
-    per-minibatch advantage standardization looks across devices (the caller averages the
-    gradients and metrics)."""
-    obs = _normalize_obs(config, normalizer, batch.obs)
-    recurrent = nets_vision.is_recurrent(networks.actor)
-    if recurrent:
-        done = batch.terminated | batch.truncated
-        starts = jnp.concatenate([jnp.zeros_like(done[:1]), done[:-1]])
-        first = jax.tree.map(lambda c: c[0], batch.carry)
-        carries, (mean, std) = nets_vision.unroll(
-            networks.actor, params.actor, first, obs, starts
-        )
-    else:
-        _, (mean, std) = networks.actor.apply(params.actor, batch.carry, obs)
-    value = networks.critic.apply(params.critic, obs)
-
-    if config.normalize_advantage and config.advantage_per_minibatch:
-        advantages = _standardize(advantages, axis_name)
-    log_prob = nets.gaussian_log_prob(mean, std, batch.action)
-    ratio = jnp.exp(log_prob - batch.log_prob)
-    clipped_ratio = jnp.clip(ratio, 1.0 - hyper.clip_eps, 1.0 + hyper.clip_eps)
-    policy_loss = jnp.mean(jnp.maximum(-advantages * ratio, -advantages * clipped_ratio))
-
-    value_error = jnp.square(value - returns)
-    if config.clip_value_loss:
-        value_clipped = batch.value + jnp.clip(value - batch.value, -hyper.clip_eps, hyper.clip_eps)
-        value_error = jnp.maximum(value_error, jnp.square(value_clipped - returns))
-    value_loss = jnp.mean(value_error)
-
-    entropy = jnp.mean(nets.gaussian_entropy(std))
-    loss = policy_loss + hyper.value_coef * value_loss - hyper.entropy_coef * entropy
-    kl = jnp.mean(nets.gaussian_kl(batch.mean, batch.std, mean, std))
-    metrics = {
-        "policy_loss": policy_loss,
-        "value_loss": value_loss,
-        "entropy": entropy,
-        "kl": jax.lax.stop_gradient(kl),
-        "clip_fraction": jnp.mean((jnp.abs(ratio - 1.0) > hyper.clip_eps).astype(jnp.float32)),
-        "action_std": jnp.mean(std),
-    }
-    if recurrent and getattr(networks.actor, "aux_loss", None) is not None:
-        aux, aux_metrics = networks.actor.aux_loss(params.actor, carries, obs)
-        loss = loss + hyper.estimator_coef * aux
-        metrics.update(aux_metrics)
-    return loss, metrics
-
-
-def _normalize_obs(
-    config: PPOConfig, normalizer: norm.ObsNormalizer, obs: Observation
-) -> Observation:
-    return norm.normalize_obs(
-        normalizer, obs, config.normalizer_eps,
-        policy=config.normalize_policy_obs, critic=config.normalize_critic_obs,
-    )  # fmt: skip
 
 
 def _with_lr(opt_state: Any, lr: jax.Array) -> Any:
@@ -347,12 +193,12 @@ def make_train_step(
         num_local = state.episode_return.shape[0]
         key, key_act = jax.random.split(state.key)
         obs = state.env_state.obs
-        obs_n = _normalize_obs(config, state.normalizer, obs)
+        obs_n = losses.normalize_obs(config, state.normalizer, obs)
         carry, (mean, std) = actor.apply(state.params.actor, state.policy_carry, obs_n)
         action = sample_action(key_act, mean, std)
         env_state = v_step(state.env_state, action)
         # One critic call for V(obs) and V(final_obs): twice the batch, same weights.
-        final_n = _normalize_obs(config, state.normalizer, env_state.final_obs)
+        final_n = losses.normalize_obs(config, state.normalizer, env_state.final_obs)
         both = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), obs_n, final_n)
         value, next_value = jnp.split(critic.apply(state.params.critic, both), 2)
 
@@ -386,12 +232,12 @@ def make_train_step(
     def minibatch_step(normalizer, hyper, carry, minibatch):
         params, opt_state = carry
         batch, advantages, returns = minibatch
-        grad_fn = jax.value_and_grad(ppo_loss, has_aux=True)
+        grad_fn = jax.value_and_grad(losses.ppo_loss, has_aux=True)
         (_, metrics), grads = grad_fn(
             params, normalizer, batch, advantages, returns, hyper, networks, config, axis_name
         )
         # Equal-sized local minibatches: the global mean loss's gradient is the mean gradient.
-        grads, metrics = _pmean((grads, metrics), axis_name)
+        grads, metrics = losses.pmean((grads, metrics), axis_name)
         # Clip the global gradient norm (actor and critic together).
         grad_norm = jnp.sqrt(sum(jnp.sum(jnp.square(g)) for g in jax.tree.leaves(grads)))
         scale = jnp.minimum(1.0, hyper.max_grad_norm / (grad_norm + 1e-6))
@@ -399,7 +245,7 @@ def make_train_step(
         lr = opt_state.hyperparams["learning_rate"]
         if config.lr_schedule == "adaptive":
             # rsl_rl adapts before this minibatch's step, so the new lr already applies to it.
-            lr = adaptive_lr(lr, metrics["kl"], hyper)
+            lr = losses.adaptive_lr(lr, metrics["kl"], hyper)
         else:
             lr = jnp.broadcast_to(hyper.learning_rate, lr.shape)
         opt_state = _with_lr(opt_state, lr)
@@ -430,12 +276,12 @@ def make_train_step(
         )
 
         # GAE: time-major, then flattened to [T * B] samples.
-        advantages, returns = compute_gae(
+        advantages, returns = losses.compute_gae(
             traj.reward, traj.value, traj.next_value, traj.terminated, traj.truncated,
             hyper.gamma, hyper.gae_lambda,
         )  # fmt: skip
         if config.normalize_advantage and not config.advantage_per_minibatch:
-            advantages = _standardize(advantages, axis_name)
+            advantages = losses.standardize(advantages, axis_name)
         flat = jax.tree.map(
             lambda x: x.reshape((batch_size,) + x.shape[2:]), (traj, advantages, returns)
         )
@@ -492,7 +338,7 @@ def make_train_step(
         rollout = {k: jnp.mean(v) for k, v in step_stats.items() if k.startswith("env/")}
         rollout["train/reward_mean"] = jnp.mean(step_stats["reward"])
         rollout["train/value_mean"] = jnp.mean(traj.value)
-        metrics.update(_pmean(rollout, axis_name))
+        metrics.update(losses.pmean(rollout, axis_name))
         metrics["episode/return"] = _nan_mean(sums["done_return"], sums["done_count"])
         metrics["episode/length"] = _nan_mean(sums["done_length"], sums["done_count"])
         metrics["episode/count"] = sums["done_count"]
@@ -542,7 +388,7 @@ def make_policy(
             raise NotImplementedError("a recurrent policy needs its carry across steps: drive "
                                       "actor.init_carry/apply (networks_vision.py) instead")
         params = params.actor if isinstance(params, ActorCriticParams) else params
-        obs = _normalize_obs(config, normalizer, obs)
+        obs = losses.normalize_obs(config, normalizer, obs)
         return nets.act(actor, params, obs, key, deterministic)
 
     return policy_fn

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from catwalk_jax import deploy, export, play, ppo, rollout
+from catwalk_jax import deploy, export, gait, play, ppo, rollout, sim2sim
 from catwalk_jax import env as env_lib
 from catwalk_jax import model as go1
 from catwalk_jax import networks as nets
@@ -225,7 +225,7 @@ def test_play_runs_20s_in_c_mujoco(policy_file, tmp_path):
     # A fresh actor's actions are ~0.01: the Go1 holds its default pose (a trained or random
     # policy may fall; falls respawn it and the loop still runs 1000 steps).
     assert metrics["falls"] == 0 and metrics["scalars"]["steps"] == 1000
-    assert set(metrics["gait_shares"]) == set(play.gait.GAITS)
+    assert set(metrics["gait_shares"]) == set(gait.GAITS)
     assert metrics["falls"] is not None and metrics["track_err_xy"] is not None
     print(f"20 s C MuJoCo play: {metrics['wall_s']} s wall ({metrics['realtime_factor']}x), "
           f"falls {metrics['falls']}")
@@ -247,7 +247,7 @@ def test_gait_record_splits_episodes():
         (False, False)] * 2  # fmt: skip
     steps = [(dict(sig, base_height=np.float64(i)), np.zeros(3), f, o)
              for i, (f, o) in enumerate(flags)]  # fmt: skip
-    rec = play.gait_record(steps, 0.02, 12.0)
+    rec = sim2sim.gait_record(steps, 0.02, 12.0)
     assert rec.shape == (6, 3)  # episodes of 4 (fall), 6 (out of bounds) and 2 steps
     assert rec.alive.sum(0).tolist() == [3, 5, 2] and rec.fell.sum(0).tolist() == [1, 0, 0]
     assert rec.base_height[:, 1].tolist() == [4, 5, 6, 7, 8, 9]
