@@ -62,8 +62,8 @@ def report(rows: list[dict], tail: float = 0.25, tol: float = 0.02, level_tol: f
     end = at[1.0]
     change = {name: (end[name] - start[name]) / max(abs(start[name]), 1e-9) for name in KEYS}
     level_change = end["level"] - start["level"]
-    converged = all(abs(change[name]) < tol for name in ("return", "lin")) and not (
-        abs(level_change) >= level_tol)  # a run without a level (NaN) is judged without it
+    level_settled = not np.isfinite(level_change) or abs(level_change) < level_tol  # NaN: no level
+    converged = all(abs(change[name]) < tol for name in ("return", "lin")) and level_settled
     return {"at": at, "tail_change": change, "level_change": float(level_change),
             "converged": bool(converged),
             "wall_s": float(rows[-1]["wall_s"]), "env_steps": int(rows[-1]["env_steps"])}

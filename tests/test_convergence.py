@@ -47,6 +47,10 @@ def test_nan_rows_are_skipped(tmp_path):
     rows = _rows(lambda t: 100.0, lambda t: 1.0)
     rows[-1]["episode/return"] = float("nan")  # no episode finished in the last chunk
     assert np.isfinite(convergence.value_at(rows, "episode/return", 1.0))
+    for row in rows:  # a run that logs no curriculum level is judged on return and tracking
+        del row["env/terrain/level"]
+    rep = convergence.report(rows)
+    assert np.isnan(rep["level_change"]) and rep["converged"]
 
 
 def test_cli_prints_report_and_rejects_bad_input(tmp_path, capsys):
