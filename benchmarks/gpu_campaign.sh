@@ -19,9 +19,10 @@
 # brax's PPO at 4,096 and our PPO at 16,384 (BENCH_S, default 540), then the vision benchmark
 # with PPO at 3,072 envs (VBENCH_S, default 300).
 # PLAN finish (what #7 still lacks): the `bench` plan's benchmark (BENCH_S, default 480), then
-# blind_flat_baseline, blind_flat_shaped (4,096 envs) and isaaclab_like (8,192 envs, heading
-# commands) side by side until the deadline: epoch seconds in $C/deadline (a later device call
-# writes it once the lease's time left is known), else DEADLINE_S (default 1300) after the start.
+# isaaclab_like (8,192 envs, heading commands) alone until the deadline: epoch seconds in
+# $C/deadline (a later device call writes it once the lease's time left is known), else
+# DEADLINE_S (default 1300) after the start. The two flat policies are not retrained: their
+# shipped runs converged (benchmarks/convergence.py), so the GPU goes to the one that did not.
 # Order = priority: a lease may end early.
 # Expects PYTHONPATH to hold the carried wheels (see ../shared/device/wheels.sh).
 set -u
@@ -89,16 +90,11 @@ elif [ $PLAN = finish ]; then
   BENCH_ENVS=16384 bench_rough ${BENCH_S:-480} 4096 16384
   VBENCH_S=${VBENCH_S:-0}
   deadline=$(cat $C/deadline 2>/dev/null || echo $(( STARTED + ${DEADLINE_S:-1300} )))
-  # 100 s: the 40 s stagger, compile-to-exit overrun (~30 s) and packing the results
+  # 100 s: the compile (~60 s), the overrun past the time limit (~30 s), packing the results
   minutes=$(awk -v s=$(( deadline - $(date +%s) - 100 )) 'BEGIN { printf "%.1f", s / 60 }')
-  note "deadline $deadline: $minutes min for the three runs"
+  note "deadline $deadline: $minutes min for isaaclab_like"
   if awk -v m=$minutes 'BEGIN { exit !(m >= 3) }'; then
-    train blind_flat_baseline $minutes 0.25 ppo.num_envs=4096 &
-    flat=$!; sleep 20
-    train blind_flat_shaped $minutes 0.25 ppo.num_envs=4096 &
-    shaped=$!; sleep 20
-    train isaaclab_like $minutes 0.4 ppo.num_envs=8192 &
-    wait $flat $shaped $!  # not a bare `wait`: the nvidia-smi logger never ends
+    train isaaclab_like $minutes 0.85 ppo.num_envs=8192
   fi
 elif [ $PLAN = vision ]; then  # VISION_MIN=0: the benchmark alone
   [ "${VISION_MIN:-13}" != 0 ] && train vision_rough ${VISION_MIN:-13} 0.85 ppo.num_envs=3072
