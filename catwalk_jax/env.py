@@ -53,6 +53,7 @@ import jax
 import jax.numpy as jnp
 from catwalk_jax._mjx import mjx
 
+from catwalk_jax import commands
 from catwalk_jax import depth as depth_lib
 from catwalk_jax import physics
 from catwalk_jax import randomization as dr_lib
@@ -125,35 +126,6 @@ def _scan(params: EnvParams, qpos: jax.Array) -> jax.Array:
 # Reset.
 
 
-def _sample_command(key: jax.Array, params: EnvParams) -> jax.Array:
-    """[3] command U(ranges); small xy set to 0; all zero with probability standing_share."""
-    key_cmd, key_stand = jax.random.split(key)
-    lo, hi = params.command_ranges[:, 0], params.command_ranges[:, 1]
-    cmd = jax.random.uniform(key_cmd, (3,), minval=lo, maxval=hi)
-    small = jnp.linalg.norm(cmd[:2]) < params.min_lin_vel
-    cmd = cmd.at[:2].set(jnp.where(small, 0.0, cmd[:2]))
-    standing = jax.random.bernoulli(key_stand, params.standing_share)
-    return jnp.where(standing, jnp.zeros(3), cmd)
-
-
-def _sample_heading(key: jax.Array, command: jax.Array) -> jax.Array:
-    """[] target heading U(-pi, pi) for a heading command; NaN for a standing (zero) one."""
-    heading = jax.random.uniform(key, (), minval=-jnp.pi, maxval=jnp.pi)
-    return jnp.where(jnp.all(command == 0.0), jnp.nan, heading)
-
-
-def _steer(params: EnvParams, command: jax.Array, heading, qpos: jax.Array) -> jax.Array:
-    """`command` with its yaw rate steering towards `heading` (when heading commands are on):
-    clip(stiffness * wrap(heading - yaw), yaw-rate range); a standing command stays zero."""
-    if heading is None:
-        return command
-    yaw = sensing.quat_to_rpy(qpos[3:7])[2]
-    error = jnp.arctan2(jnp.sin(heading - yaw), jnp.cos(heading - yaw))
-    lo, hi = params.command_ranges[2, 0], params.command_ranges[2, 1]
-    yaw_rate = jnp.clip(params.static.cfg.commands.heading_stiffness * error, lo, hi)
-    return command.at[2].set(jnp.where(jnp.isnan(heading), command[2], yaw_rate))
-
-
 def _spawn(params: EnvParams, key: jax.Array, origin: jax.Array):
     """qpos [19], qvel [18] around `origin`: random xy offset and yaw, feet above the ground."""
     st = params.static
@@ -214,11 +186,11 @@ def _new_episode(params: EnvParams, key, level, column, forward: bool, base=None
     )
     if forward:
         data = mjx.forward(_episode_model(params, rand), data)
-    command = _sample_command(key_cmd, params)
+    command = commands.sample_command(key_cmd, params)
     heading = None
     if st.cfg.commands.heading_command:
-        heading = _sample_heading(jax.random.fold_in(key_cmd, 1), command)
-        command = _steer(params, command, heading, qpos)
+        heading = commands.sample_heading(jax.random.fold_in(key_cmd, 1), command)
+        command = commands.steer(params, command, heading, qpos)
     zeros12, zero_i = jnp.zeros(12), jnp.zeros((), jnp.int32)
     extras = _extras(params, jnp.zeros(4, bool), jnp.zeros(4), rand)
     obs = _observe(params, qpos, qvel, command, zeros12, _scan(params, qpos), extras, key_obs)
@@ -436,12 +408,12 @@ def _step_blind(params: EnvParams, state: EnvState, action: jax.Array) -> EnvSta
     # COMMANDS: resampled after the reward, so the next observation shows the new one.
     distance_so_far = state.commanded_distance + jnp.linalg.norm(state.command[:2]) * cfg.control_dt
     resample = step_count % st.resample_steps == 0
-    command = jnp.where(resample, _sample_command(key_cmd, params), state.command)
+    command = jnp.where(resample, commands.sample_command(key_cmd, params), state.command)
     heading = state.heading
     if heading is not None:
-        heading = jnp.where(resample, _sample_heading(jax.random.fold_in(key_cmd, 1), command),
+        heading = jnp.where(resample, commands.sample_heading(jax.random.fold_in(key_cmd, 1), command),
                             heading)  # fmt: skip
-        command = _steer(params, command, heading, qpos)
+        command = commands.steer(params, command, heading, qpos)
 
     # FEET: contact filtered over two steps, air time since lift-off (legged_gym).
     air_time = (state.feet_air_time + cfg.control_dt) * ~(signals.foot_contact | state.last_contact)

@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from catwalk_jax import commands
 from catwalk_jax import env as go1_env
 from catwalk_jax import rewards as rw
 from catwalk_jax import terrain as terrain_lib
@@ -230,7 +231,7 @@ def test_termination_truncation_and_selective_reset(env, state0):
 
 def test_command_sampling_respects_ranges(env):
     keys = jax.random.split(jax.random.key(5), 2000)
-    cmds = np.asarray(jax.vmap(go1_env._sample_command, in_axes=(0, None))(keys, env.params))
+    cmds = np.asarray(jax.vmap(commands.sample_command, in_axes=(0, None))(keys, env.params))
     lo, hi = np.asarray(env.params.command_ranges).T
     assert np.all(cmds >= lo) and np.all(cmds <= hi)
     standing = np.all(cmds == 0.0, axis=1).mean()
@@ -319,33 +320,33 @@ def _yaw_qpos(yaw: float) -> jax.Array:
 
 def test_heading_commands_steer_the_yaw_rate_towards_the_target(env):
     command = jnp.array([0.5, 0.0, 0.9])
-    steer = lambda heading, yaw: go1_env._steer(env.params, command, heading, _yaw_qpos(yaw))  # noqa: E731
+    steer = lambda heading, yaw: commands.steer(env.params, command, heading, _yaw_qpos(yaw))  # noqa: E731
     # 0.5 * (heading - yaw), wrapped to (-pi, pi]: 3.0 - (-3.0) is -0.283 rad, not 6 rad.
     np.testing.assert_allclose(steer(jnp.float32(1.0), 0.6), [0.5, 0.0, 0.2], atol=1e-5)
     np.testing.assert_allclose(steer(jnp.float32(3.0), -3.0)[2], 0.5 * (6.0 - 2 * np.pi),
                                atol=1e-5)  # fmt: skip
     assert float(steer(jnp.float32(-3.0), 0.0)[2]) == -1.0  # clipped to the yaw-rate range
     np.testing.assert_array_equal(steer(jnp.float32(jnp.nan), 0.3), command)  # standing: as is
-    assert go1_env._steer(env.params, command, None, _yaw_qpos(0.3)) is command
+    assert commands.steer(env.params, command, None, _yaw_qpos(0.3)) is command
     keys = jax.random.split(jax.random.key(2), 500)
-    cmds = jax.vmap(go1_env._sample_command, in_axes=(0, None))(keys, env.params)
-    headings = np.asarray(jax.vmap(go1_env._sample_heading)(keys, cmds))
+    cmds = jax.vmap(commands.sample_command, in_axes=(0, None))(keys, env.params)
+    headings = np.asarray(jax.vmap(commands.sample_heading)(keys, cmds))
     standing = np.all(np.asarray(cmds) == 0.0, axis=1)
     assert np.all(np.isnan(headings) == standing) and standing.any()
     assert np.all(np.abs(headings[~standing]) <= np.pi)
 
 
 def test_heading_mode_carries_a_heading_and_is_off_in_evaluation(env):
-    commands = dataclasses.replace(env.cfg.commands, heading_command=True)
-    cfg = dataclasses.replace(env.cfg, commands=commands)
+    heading_cfg = dataclasses.replace(env.cfg.commands, heading_command=True)
+    cfg = dataclasses.replace(env.cfg, commands=heading_cfg)
     assert not cfg.evaluation().commands.heading_command
     other = go1_env.make_env(cfg, env.terrain_cfg, jax.random.key(0), terrain_map=env.terrain)
     # The reset's episode start without mjx.forward (which only a compile would make cheap).
     state = go1_env._new_episode(other.params, jax.random.key(3), 0, 0, forward=False)
-    expected = go1_env._steer(other.params, state.command, state.heading, state.data.qpos)
+    expected = commands.steer(other.params, state.command, state.heading, state.data.qpos)
     np.testing.assert_allclose(state.command, expected, atol=1e-6)
     out = jax.eval_shape(go1_env.step, other.params, state, jnp.zeros(12))
     assert out.heading.shape == () and env.cfg.commands.heading_command is False
     with pytest.raises(ValueError, match="heading_stiffness"):
-        dataclasses.replace(cfg, commands=dataclasses.replace(commands, heading_stiffness=0.0)
+        dataclasses.replace(cfg, commands=dataclasses.replace(heading_cfg, heading_stiffness=0.0)
                             ).validate()  # fmt: skip
