@@ -253,6 +253,29 @@ def test_gait_record_splits_episodes():
     assert rec.base_height[:, 1].tolist() == [4, 5, 6, 7, 8, 9]
 
 
+def test_trajectory_gap_stops_at_the_first_episode_end():
+    def step(x, fell=False):
+        return ({"base_pos": np.array([x, 0.0, 0.3])}, np.zeros(3), fell, False)
+
+    c_steps = [step(0.01 * t) for t in range(80)]
+    mjx_steps = [step(0.012 * t, fell=t == 60) for t in range(80)]  # MJX falls at step 60
+    gap = sim2sim.trajectory_gap(c_steps, mjx_steps, dt=0.02)
+    assert gap["common_steps"] == 61  # up to and including the fall, nothing after it
+    np.testing.assert_allclose(gap["gap_1s_m"], 0.002 * 49)  # step 50 of the 1 s at 0.02 s
+    np.testing.assert_allclose([gap["gap_end_m"], gap["gap_max_m"]], [0.002 * 60] * 2)
+
+
+def test_compare_table_has_every_key_and_marks_missing_values():
+    c = {"scalars": {"falls": 0, "track_err_xy": 0.0367}, "gait_shares": {"trot": 0.9}}
+    m = {"scalars": {"falls": 1}, "gait_shares": {"trot": 0.8}}
+    rows = sim2sim.compare_table(c, m).splitlines()
+    assert len(rows) == 1 + len(sim2sim.COMPARE_KEYS) + 1
+    assert rows[1].split() == ["falls", "0", "1"]
+    assert next(r for r in rows if r.startswith("track_err_xy")).split() == [
+        "track_err_xy", "0.0367", "n/a"]
+    assert rows[-1].split() == ["gait_share_trot", "0.9", "0.8"]
+
+
 def test_viewer_keys_change_the_command():
     command = np.array([0.5, 0.0, 0.0])
     assert play.apply_key(command, 265) and np.allclose(command, [0.6, 0, 0])  # Up
