@@ -62,7 +62,7 @@ from typing import Mapping
 import numpy as np
 from flax import struct
 
-TRACKING_SIGMA = 0.25  # the reward's kernel width (env_types.EnvConfig.tracking_sigma)
+TRACKING_SIGMA = 0.25  # default kernel width: env_types.EnvConfig.tracking_sigma's default
 LEGS = ("FR", "FL", "RR", "RL")  # the project's joint and foot order (model.LEGS)
 FRONT_PAIR, REAR_PAIR = (1, 0), (3, 2)  # (left, right) leg indices
 G = 9.81
@@ -392,7 +392,7 @@ def _contact_metrics(record: GaitRecord, min_swing: float, phase_tol: float):
     return s, leg, windows
 
 
-def _body_metrics(record: GaitRecord) -> dict[str, float]:
+def _body_metrics(record: GaitRecord, tracking_sigma: float) -> dict[str, float]:
     """Falls, base posture, energy and velocity tracking."""
     dt, (_, n_ep) = float(record.dt), record.shape
     valid = np.asarray(record.alive, bool)
@@ -429,9 +429,9 @@ def _body_metrics(record: GaitRecord) -> dict[str, float]:
     s["track_err_xy"] = _vmean(np.linalg.norm(cmd[..., :2] - lin[..., :2], axis=-1), valid)
     s["track_err_yaw"] = _vmean(np.abs(cmd[..., 2] - np.asarray(record.yaw_rate)), valid)
     err_xy_sq = np.sum(np.square(cmd[..., :2] - lin[..., :2]), axis=-1)
-    s["track_term_xy"] = _vmean(np.exp(-err_xy_sq / TRACKING_SIGMA), valid)
+    s["track_term_xy"] = _vmean(np.exp(-err_xy_sq / tracking_sigma), valid)
     s["track_term_yaw"] = _vmean(
-        np.exp(-np.square(cmd[..., 2] - np.asarray(record.yaw_rate)) / TRACKING_SIGMA), valid)
+        np.exp(-np.square(cmd[..., 2] - np.asarray(record.yaw_rate)) / tracking_sigma), valid)
     s["peak_force_bw_scale"] = 1.0 / (float(mass.mean()) * G)
     return s
 
@@ -442,6 +442,7 @@ def compute_metrics(
     min_swing: float = 0.1,
     phase_tol: float = 0.15,
     min_air_steps: int = 2,
+    tracking_sigma: float = TRACKING_SIGMA,
 ) -> GaitReport:
     """All gait metrics of a record (definitions in the module docstring).
 
@@ -451,13 +452,15 @@ def compute_metrics(
       phase_tol: largest circular RMS phase distance (cycles) to a gait template.
       min_air_steps: shorter airborne gaps between stance steps are contact chatter and count
         as stance (2: a single-step lift-off, 20 ms at 50 Hz, is not a step); 1 keeps all.
+      tracking_sigma: the kernel width of track_term_xy / _yaw, exp(-err^2 / sigma); pass the
+        env's `EnvConfig.tracking_sigma` so the terms read as shares of the reward's maximum.
     Returns:
       a GaitReport; values that are undefined for the data (no strides, no motion) are NaN.
     """
     check_record(record)
     record = record.replace(contact=debounce_contacts(record.contact, min_air_steps))
     s, leg, (w_n, w_a, w_b, w_phase, w_gait) = _contact_metrics(record, min_swing, phase_tol)
-    s.update(_body_metrics(record))
+    s.update(_body_metrics(record, tracking_sigma))
     for name, values in leg.items():  # per-leg means and columns
         if name != "num_strides":
             s[name] = _nanmean(values)

@@ -194,6 +194,9 @@ def test_cost_of_transport_and_tracking_on_constructed_case():
     assert s["track_err_yaw"] == pytest.approx(0.2)
     assert s["track_term_xy"] == pytest.approx(np.exp(-0.09 / 0.25))
     assert s["track_term_yaw"] == pytest.approx(np.exp(-0.04 / 0.25))
+    wide = scalars(rec.replace(command=command), tracking_sigma=1.0)  # a retuned reward kernel
+    assert wide["track_term_xy"] == pytest.approx(np.exp(-0.09))
+    assert wide["track_err_xy"] == pytest.approx(0.3)
 
 
 def test_posture_touchdown_and_force_metrics():
