@@ -21,7 +21,9 @@
 # PLAN finish (what #7 still lacks): the `bench` plan's benchmark (BENCH_S, default 480), then
 # isaaclab_like (8,192 envs, heading commands) alone until the deadline: epoch seconds in
 # $C/deadline (a later device call writes it once the lease's time left is known), else
-# DEADLINE_S (default 1300) after the start. The two flat policies are not retrained: their
+# LEASE_END - 60 (LEASE_END: epoch seconds when the lease's device time runs out, worked out
+# on the calling machine as `date +%s` + budget_left_s when the call is made, so the start-up
+# minutes are already off it), else DEADLINE_S (default 1300) after the start. The two flat policies are not retrained: their
 # shipped runs converged (benchmarks/convergence.py), so the GPU goes to the one that did not.
 # Order = priority: a lease may end early.
 # Expects PYTHONPATH to hold the carried wheels (see ../shared/device/wheels.sh).
@@ -39,6 +41,7 @@ if [ "${1:-}" = start ]; then
   git status --short > $C/git_status.txt 2>/dev/null || true
   setsid nohup env ROUGH_MIN=${ROUGH_MIN:-14} VISION_MIN=${VISION_MIN:-13} \
     BENCH_S=${BENCH_S:-} VBENCH_S=${VBENCH_S:-} DEADLINE_S=${DEADLINE_S:-1300} \
+    LEASE_END=${LEASE_END:-} \
     bash $C/src/benchmarks/gpu_campaign.sh run $PLAN > $C/driver.log 2>&1 < /dev/null &
   sleep 2; echo "campaign $PLAN started (pid $!)"; exit 0
 fi
@@ -89,7 +92,9 @@ elif [ $PLAN = bench ]; then
 elif [ $PLAN = finish ]; then
   BENCH_ENVS=16384 bench_rough ${BENCH_S:-480} 4096 16384
   VBENCH_S=${VBENCH_S:-0}
-  deadline=$(cat $C/deadline 2>/dev/null || echo $(( STARTED + ${DEADLINE_S:-1300} )))
+  if [ -e $C/deadline ]; then deadline=$(cat $C/deadline)
+  elif [ -n "${LEASE_END:-}" ]; then deadline=$(( LEASE_END - 60 ))
+  else deadline=$(( STARTED + ${DEADLINE_S:-1300} )); fi
   # 100 s: the compile (~60 s), the overrun past the time limit (~30 s), packing the results
   minutes=$(awk -v s=$(( deadline - $(date +%s) - 100 )) 'BEGIN { printf "%.1f", s / 60 }')
   note "deadline $deadline: $minutes min for isaaclab_like"
