@@ -238,6 +238,18 @@ def test_play_video_short(policy_file, tmp_path):
     assert "video" in json.loads((out / "metrics.json").read_text())
 
 
+def test_play_compare_mjx_writes_both_summaries(policy_file, tmp_path):
+    """C MuJoCo and MJX hold the default pose side by side: no falls, millimetre-level gap."""
+    out = tmp_path / "compare"
+    assert play.main([f"policy={policy_file}", "seconds=0.4", "video=false", "compare_mjx=true",
+                      f"out={out}"] + SMALL_FLAT) == 0  # fmt: skip
+    result = json.loads((out / "compare.json").read_text())
+    assert result["mujoco_c"]["falls"] == 0 and result["mjx"]["falls"] == 0
+    gap = result["trajectory_gap"]
+    assert gap["common_steps"] == 20  # 0.4 s at 50 Hz, no episode end
+    assert 0.0 <= gap["gap_max_m"] < 0.01  # 0.14 mm measured on CPU
+
+
 def test_gait_record_splits_episodes():
     sig = {k: np.zeros(s) for k, s in [("foot_contact", 4), ("foot_force", 4),
            ("foot_pos", (4, 3)), ("foot_vel", (4, 3)), ("foot_clearance", 4), ("base_pos", 3),
