@@ -139,8 +139,10 @@ def test_corrupted_checkpoint_is_refused_untouched(smoke_run, tmp_path, capsys):
 
 def test_non_finite_training_stops_with_exit_3(tmp_path, capsys):
     out = str(tmp_path / "diverge")
-    code = train.main(SMOKE + [f"out_dir={out}", "iterations=3", "ppo.lr_schedule=fixed",
-                               "hyper.learning_rate=1e30", "hyper.max_grad_norm=1e30"])
+    # Only traced hyperparameters change, so the smoke run's compiled step is reused: the
+    # adaptive rule would clip the rate to max_lr, hence max_lr too.
+    code = train.main(SMOKE + [f"out_dir={out}", "iterations=4", "hyper.learning_rate=1e30",
+                               "hyper.max_lr=1e30", "hyper.max_grad_norm=1e30"])
     assert code == train.EXIT_NON_FINITE
     assert "non-finite" in capsys.readouterr().err
 
