@@ -23,8 +23,9 @@
 # $C/deadline (a later device call writes it once the lease's time left is known), else
 # LEASE_END - 60 (LEASE_END: epoch seconds when the lease's device time runs out, worked out
 # on the calling machine as `date +%s` + budget_left_s when the call is made, so the start-up
-# minutes are already off it), else DEADLINE_S (default 1300) after the start. The two flat policies are not retrained: their
-# shipped runs converged (benchmarks/convergence.py), so the GPU goes to the one that did not.
+# minutes are already off it), else DEADLINE_S (default 1300) after the start. The two flat
+# policies are not retrained: their shipped runs converged (benchmarks/convergence.py), so the
+# GPU goes to the one that did not.
 # Order = priority: a lease may end early.
 # Expects PYTHONPATH to hold the carried wheels (see ../shared/device/wheels.sh).
 set -u

@@ -28,7 +28,6 @@ import sys
 import time
 
 import jax
-import jax.numpy as jnp
 
 from catwalk_jax import config as config_lib
 from catwalk_jax import env as env_lib

@@ -32,6 +32,14 @@ def sample_heading(key: jax.Array, command: jax.Array) -> jax.Array:
     return jnp.where(jnp.all(command == 0.0), jnp.nan, heading)
 
 
+def sample(key: jax.Array, params: EnvParams) -> tuple[jax.Array, jax.Array | None]:
+    """A fresh (command [3], target heading [] or None when heading commands are off)."""
+    command = sample_command(key, params)
+    if not params.static.cfg.commands.heading_command:
+        return command, None
+    return command, sample_heading(jax.random.fold_in(key, 1), command)
+
+
 def steer(params: EnvParams, command: jax.Array, heading, qpos: jax.Array) -> jax.Array:
     """`command` with its yaw rate steering towards `heading` (when heading commands are on):
     clip(stiffness * wrap(heading - yaw), yaw-rate range); a standing command stays zero."""

@@ -186,11 +186,8 @@ def _new_episode(params: EnvParams, key, level, column, forward: bool, base=None
     )
     if forward:
         data = mjx.forward(_episode_model(params, rand), data)
-    command = commands.sample_command(key_cmd, params)
-    heading = None
-    if st.cfg.commands.heading_command:
-        heading = commands.sample_heading(jax.random.fold_in(key_cmd, 1), command)
-        command = commands.steer(params, command, heading, qpos)
+    command, heading = commands.sample(key_cmd, params)
+    command = commands.steer(params, command, heading, qpos)
     zeros12, zero_i = jnp.zeros(12), jnp.zeros((), jnp.int32)
     extras = _extras(params, jnp.zeros(4, bool), jnp.zeros(4), rand)
     obs = _observe(params, qpos, qvel, command, zeros12, _scan(params, qpos), extras, key_obs)
@@ -408,12 +405,11 @@ def _step_blind(params: EnvParams, state: EnvState, action: jax.Array) -> EnvSta
     # COMMANDS: resampled after the reward, so the next observation shows the new one.
     distance_so_far = state.commanded_distance + jnp.linalg.norm(state.command[:2]) * cfg.control_dt
     resample = step_count % st.resample_steps == 0
-    command = jnp.where(resample, commands.sample_command(key_cmd, params), state.command)
-    heading = state.heading
-    if heading is not None:
-        heading = jnp.where(resample, commands.sample_heading(jax.random.fold_in(key_cmd, 1), command),
-                            heading)  # fmt: skip
-        command = commands.steer(params, command, heading, qpos)
+    new_command, new_heading = commands.sample(key_cmd, params)
+    command = jnp.where(resample, new_command, state.command)
+    heading = state.heading if new_heading is None else jnp.where(resample, new_heading,
+                                                                  state.heading)  # fmt: skip
+    command = commands.steer(params, command, heading, qpos)
 
     # FEET: contact filtered over two steps, air time since lift-off (legged_gym).
     air_time = (state.feet_air_time + cfg.control_dt) * ~(signals.foot_contact | state.last_contact)

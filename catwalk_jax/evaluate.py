@@ -187,12 +187,11 @@ def _evaluate_policy(name, path, policy, env, settings, columns, level, terrain_
                                  cmds)  # fmt: skip
     rollout_s = time.time() - t0
     record = rollout.to_gait_record(trace, env, settings.warmup_steps(env.cfg.control_dt))
-    sigma = env.cfg.tracking_sigma
-    report = gait.compute_metrics(record, tracking_sigma=sigma)
+    report = gait.compute_metrics(record)
     labels = [cmd_label(c) for c in cmds]
     per_cmd = {
         label: gait.json_safe(gait.compute_metrics(rollout.subset(
-            record, [i for i in range(n) if labels[i] == label]), tracking_sigma=sigma).scalars)
+            record, [i for i in range(n) if labels[i] == label])).scalars)
         for label in dict.fromkeys(labels)
     }  # fmt: skip
     types = terrain_lib.column_names(terrain_cfg)

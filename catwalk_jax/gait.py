@@ -117,6 +117,9 @@ class GaitRecord:
       fell: [T, N] bool, the robot fell (terminated, not timed out) at step t.
       mass: [] or [N] total robot mass, kg (per episode when masses are randomised).
       dt: control period, s (static).
+      tracking_sigma: the reward's tracking kernel width, exp(-err^2 / sigma), so that
+        track_term_xy / _yaw are shares of the reward's maximum (static; the env's
+        `EnvConfig.tracking_sigma`).
     """
 
     contact: np.ndarray
@@ -136,11 +139,22 @@ class GaitRecord:
     fell: np.ndarray
     mass: np.ndarray
     dt: float = struct.field(pytree_node=False, default=0.02)
+    tracking_sigma: float = struct.field(pytree_node=False, default=TRACKING_SIGMA)
 
     @property
     def shape(self) -> tuple[int, int]:
         """(T, N): control steps and episodes."""
         return tuple(np.shape(self.alive))
+
+
+def select_episodes(record: GaitRecord, episodes) -> GaitRecord:
+    """The record restricted to the given episode indices (axis 1); static fields kept."""
+    idx = np.asarray(episodes)
+    fields = {f.name: np.asarray(getattr(record, f.name))[:, idx]
+              for f in dataclasses.fields(record)
+              if f.name != "mass" and f.metadata.get("pytree_node", True)}  # fmt: skip
+    mass = np.broadcast_to(np.asarray(record.mass), (record.shape[1],))[idx]
+    return record.replace(mass=mass, **fields)
 
 
 _TRAILING = {
@@ -392,7 +406,7 @@ def _contact_metrics(record: GaitRecord, min_swing: float, phase_tol: float):
     return s, leg, windows
 
 
-def _body_metrics(record: GaitRecord, tracking_sigma: float) -> dict[str, float]:
+def _body_metrics(record: GaitRecord) -> dict[str, float]:
     """Falls, base posture, energy and velocity tracking."""
     dt, (_, n_ep) = float(record.dt), record.shape
     valid = np.asarray(record.alive, bool)
@@ -429,9 +443,9 @@ def _body_metrics(record: GaitRecord, tracking_sigma: float) -> dict[str, float]
     s["track_err_xy"] = _vmean(np.linalg.norm(cmd[..., :2] - lin[..., :2], axis=-1), valid)
     s["track_err_yaw"] = _vmean(np.abs(cmd[..., 2] - np.asarray(record.yaw_rate)), valid)
     err_xy_sq = np.sum(np.square(cmd[..., :2] - lin[..., :2]), axis=-1)
-    s["track_term_xy"] = _vmean(np.exp(-err_xy_sq / tracking_sigma), valid)
-    s["track_term_yaw"] = _vmean(
-        np.exp(-np.square(cmd[..., 2] - np.asarray(record.yaw_rate)) / tracking_sigma), valid)
+    err_yaw_sq = np.square(cmd[..., 2] - np.asarray(record.yaw_rate))
+    s["track_term_xy"] = _vmean(np.exp(-err_xy_sq / record.tracking_sigma), valid)
+    s["track_term_yaw"] = _vmean(np.exp(-err_yaw_sq / record.tracking_sigma), valid)
     s["peak_force_bw_scale"] = 1.0 / (float(mass.mean()) * G)
     return s
 
@@ -442,7 +456,6 @@ def compute_metrics(
     min_swing: float = 0.1,
     phase_tol: float = 0.15,
     min_air_steps: int = 2,
-    tracking_sigma: float = TRACKING_SIGMA,
 ) -> GaitReport:
     """All gait metrics of a record (definitions in the module docstring).
 
@@ -452,15 +465,13 @@ def compute_metrics(
       phase_tol: largest circular RMS phase distance (cycles) to a gait template.
       min_air_steps: shorter airborne gaps between stance steps are contact chatter and count
         as stance (2: a single-step lift-off, 20 ms at 50 Hz, is not a step); 1 keeps all.
-      tracking_sigma: the kernel width of track_term_xy / _yaw, exp(-err^2 / sigma); pass the
-        env's `EnvConfig.tracking_sigma` so the terms read as shares of the reward's maximum.
     Returns:
       a GaitReport; values that are undefined for the data (no strides, no motion) are NaN.
     """
     check_record(record)
     record = record.replace(contact=debounce_contacts(record.contact, min_air_steps))
     s, leg, (w_n, w_a, w_b, w_phase, w_gait) = _contact_metrics(record, min_swing, phase_tol)
-    s.update(_body_metrics(record, tracking_sigma))
+    s.update(_body_metrics(record))
     for name, values in leg.items():  # per-leg means and columns
         if name != "num_strides":
             s[name] = _nanmean(values)

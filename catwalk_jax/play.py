@@ -421,7 +421,7 @@ def play(cfg: PlayConfig) -> dict:
         "physics_steps": result["physics_steps"], "sim_seconds": round(n * dt, 6),
         "wall_s": round(result["wall_s"], 3),
         "realtime_factor": round(n * dt / result["wall_s"], 2) if result["wall_s"] > 0 else None,
-        **sim2sim.summarize(result["steps"], dt, mass),
+        **sim2sim.summarize(result["steps"], dt, mass, scene.env.cfg.tracking_sigma),
     }  # fmt: skip
     if cfg.video and not cfg.viewer:
         from catwalk_jax import video

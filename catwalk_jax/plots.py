@@ -45,15 +45,7 @@ def _save(fig: Figure, path: PathLike) -> pathlib.Path:
 
 def _episode(record: GaitRecord, n: int) -> GaitRecord:
     """Episode n of a record as a one-episode record [T, 1, ...]."""
-    fields = {}
-    for f in dataclasses.fields(record):
-        value = getattr(record, f.name)
-        if f.name == "mass":
-            value = np.broadcast_to(np.asarray(value), (record.shape[1],))[n : n + 1]
-        elif f.name != "dt":
-            value = np.asarray(value)[:, n : n + 1]
-        fields[f.name] = value
-    return record.replace(**fields)
+    return gait.select_episodes(record, [n])
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -398,7 +390,7 @@ def concat_episodes(records: Sequence[GaitRecord]) -> GaitRecord:
         if f.name == "mass":
             fields["mass"] = np.concatenate(
                 [np.broadcast_to(np.asarray(r.mass), (r.shape[1],)) for r in records])
-        elif f.name != "dt":
+        elif f.metadata.get("pytree_node", True):  # static fields (dt, ...) from records[0]
             fields[f.name] = np.concatenate([np.asarray(getattr(r, f.name)) for r in records], 1)
     return records[0].replace(**fields)
 

@@ -364,7 +364,7 @@ def to_gait_record(trace: Trace, env: env_lib.Env, warmup_steps: int = 0) -> gai
         base_lin_vel=f(sig.base_lin_vel_yaw), yaw_rate=f(sig.base_ang_vel[..., 2]),
         command=f(trace.command), joint_torque=f(sig.joint_torque), joint_vel=f(sig.joint_vel),
         alive=alive, fell=fell, mass=robot_mass(env) + f(trace.added_mass),
-        dt=float(env.cfg.control_dt),
+        dt=float(env.cfg.control_dt), tracking_sigma=float(env.cfg.tracking_sigma),
     )  # fmt: skip
 
 
@@ -416,11 +416,7 @@ def sweep(
 
 def subset(record: gait.GaitRecord, episodes: list[int]) -> gait.GaitRecord:
     """The record restricted to the given episodes (axis 1)."""
-    idx = np.asarray(episodes)
-    fields = {f.name: np.asarray(getattr(record, f.name))[:, idx]
-              for f in dataclasses.fields(record) if f.name not in ("mass", "dt")}  # fmt: skip
-    mass = np.broadcast_to(np.asarray(record.mass), (record.shape[1],))[idx]
-    return record.replace(mass=mass, **fields)
+    return gait.select_episodes(record, episodes)
 
 
 def render_model(env, base_xy: np.ndarray, margin: float = 3.0):

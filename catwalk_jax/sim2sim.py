@@ -33,7 +33,8 @@ COMPARE_KEYS = ("falls", "episodes", "survival_time_s", "track_err_xy", "track_e
 # Per-step signals -> GaitRecord -> metrics.
 
 
-def gait_record(steps: list, dt: float, mass: float) -> gait.GaitRecord:
+def gait_record(steps: list, dt: float, mass: float,
+                tracking_sigma: float = gait.TRACKING_SIGMA) -> gait.GaitRecord:
     """GaitRecord [T, N] from per-step (signals, command, fell, out), one column per episode.
 
     An episode ends at a fall or at leaving the field; as in rollout.to_gait_record the ending
@@ -62,16 +63,18 @@ def gait_record(steps: list, dt: float, mass: float) -> gait.GaitRecord:
         base_lin_vel=pad(sig["base_lin_vel_yaw"]), yaw_rate=pad(sig["base_ang_vel"][:, 2]),
         command=pad(np.stack([step[1] for step in steps])), joint_torque=pad(sig["joint_torque"]),
         joint_vel=pad(sig["joint_vel"]), alive=pad(alive), fell=pad(fell),
-        mass=np.asarray(mass), dt=dt,
+        mass=np.asarray(mass), dt=dt, tracking_sigma=tracking_sigma,
     )  # fmt: skip
 
 
-def summarize(steps: list, dt: float, mass: float) -> dict:
+def summarize(steps: list, dt: float, mass: float,
+              tracking_sigma: float = gait.TRACKING_SIGMA) -> dict:
     """falls, tracking errors, gait class shares and all gait.compute_metrics scalars."""
     if not steps:
         return {"falls": None, "track_err_xy": None, "track_err_yaw": None, "gait_shares": {},
                 "scalars": {}}
-    scalars = gait.json_safe(gait.compute_metrics(gait_record(steps, dt, mass)).scalars)
+    record = gait_record(steps, dt, mass, tracking_sigma)
+    scalars = gait.json_safe(gait.compute_metrics(record).scalars)
     return {"falls": scalars["falls"], "track_err_xy": scalars["track_err_xy"],
             "track_err_yaw": scalars["track_err_yaw"],
             "gait_shares": {g: scalars[f"gait_share_{g}"] for g in gait.GAITS},
@@ -124,9 +127,10 @@ def compare(env: env_lib.Env, level: int, column: int, cfg: PlayConfig, c_steps:
             out: str) -> dict:
     """Runs the MJX rollout as long as the C one, prints the side-by-side table, writes
     out/compare.json."""
-    dt, mass = env.cfg.control_dt, rollout.robot_mass(env)
+    dt, mass, sigma = env.cfg.control_dt, rollout.robot_mass(env), env.cfg.tracking_sigma
     mjx_steps = rollout_mjx(env, level, column, cfg, len(c_steps))
-    result = {"mujoco_c": summarize(c_steps, dt, mass), "mjx": summarize(mjx_steps, dt, mass),
+    result = {"mujoco_c": summarize(c_steps, dt, mass, sigma),
+              "mjx": summarize(mjx_steps, dt, mass, sigma),
               "trajectory_gap": trajectory_gap(c_steps, mjx_steps, dt)}  # fmt: skip
     print(compare_table(result["mujoco_c"], result["mjx"]), flush=True)
     print("base position gap C vs MJX: "

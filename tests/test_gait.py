@@ -98,6 +98,16 @@ def test_opposite_limps_do_not_cancel_in_symmetry():
     assert scalars(both)["si_lr_duty_factor"] == pytest.approx(1.0)  # per episode: 2 and 0
 
 
+def test_episode_selection_and_joining_keep_the_static_fields():
+    rec = synthetic_record(TROT, 0.5, num_steps=40, num_episodes=3).replace(tracking_sigma=1.0)
+    one = gait.select_episodes(rec, [2])
+    assert one.shape == (40, 1) and one.mass.shape == (1,)
+    assert (one.dt, one.tracking_sigma) == (rec.dt, 1.0)
+    np.testing.assert_array_equal(one.foot_pos[:, 0], rec.foot_pos[:, 2])
+    both = concat_episodes([one, gait.select_episodes(rec, [0, 1])])
+    assert both.shape == (40, 3) and both.tracking_sigma == 1.0
+
+
 def hand_built_record(num_strides=6, period=25, stance=15, advance=0.3, dt=0.02, apex=0.05):
     """One episode; every foot: stance at rest, then a swing that advances `advance` m along x
     with a triangular height profile peaking at `apex`. Built without gait.synthetic_record."""
@@ -194,7 +204,7 @@ def test_cost_of_transport_and_tracking_on_constructed_case():
     assert s["track_err_yaw"] == pytest.approx(0.2)
     assert s["track_term_xy"] == pytest.approx(np.exp(-0.09 / 0.25))
     assert s["track_term_yaw"] == pytest.approx(np.exp(-0.04 / 0.25))
-    wide = scalars(rec.replace(command=command), tracking_sigma=1.0)  # a retuned reward kernel
+    wide = scalars(rec.replace(command=command, tracking_sigma=1.0))  # a retuned reward kernel
     assert wide["track_term_xy"] == pytest.approx(np.exp(-0.09))
     assert wide["track_err_xy"] == pytest.approx(0.3)
 
