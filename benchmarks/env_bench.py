@@ -22,7 +22,6 @@ import argparse
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from catwalk_jax._mjx import mjx
 
 from catwalk_jax import env as go1_env

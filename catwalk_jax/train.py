@@ -16,6 +16,7 @@ checkpoint.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -51,32 +52,57 @@ class Trainer:
     init: Any  # key -> TrainState (batched over seeds when num_seeds > 1)
     train_step: Any
     policy_fn: Any
+    chunks: dict  # (iterations per chunk, mesh) -> jitted chunk; shared, see _traced
 
 
 def make_env(resolved: config_lib.Resolved) -> env_lib.Env:
     """The run's env, its terrain drawn from the run's seed (the same map for every build)."""
-    key_terrain = jax.random.fold_in(jax.random.PRNGKey(resolved.train.seed), 1)
-    return env_lib.make_env(resolved.env, resolved.terrain, key_terrain)
+    return _make_env(resolved.env, resolved.terrain, resolved.train.seed)
+
+
+def _make_env(env_cfg, terrain_cfg, seed: int) -> env_lib.Env:
+    key_terrain = jax.random.fold_in(jax.random.PRNGKey(seed), 1)
+    return env_lib.make_env(env_cfg, terrain_cfg, key_terrain)
+
+
+@dataclass
+class _Traced:
+    env: env_lib.Env
+    init_one: Any  # (key, PPOHyper) -> TrainState, jitted
+    train_step: Any
+    policy_fn: Any
+    chunks: dict
+
+
+@functools.lru_cache(maxsize=2)
+def _traced(env_cfg, terrain_cfg, ppo_cfg, seed: int, num_seeds: int,
+            axis_name: str | None) -> _Traced:
+    """The env and the jitted functions of one static config. PPO's hyperparameters are traced
+    (they live in TrainState), so the runs of a sweep over `hyper.*` in one process share these
+    and their compiled chunks: only the first run traces MJX and compiles."""
+    env = _make_env(env_cfg, terrain_cfg, seed)
+    reset_fn, step_fn = env.bind()
+    init_one, train_step = ppo.make_train_step(reset_fn, step_fn, ppo_cfg, action_size=12,
+                                               axis_name=axis_name)
+    if num_seeds > 1:
+        train_step = jax.vmap(train_step)
+    policy_fn = ppo.make_policy(ppo_cfg, ppo.env_sizes(reset_fn, 12))
+    return _Traced(env, init_one, train_step, policy_fn, {})
 
 
 def build(resolved: config_lib.Resolved, axis_name: str | None = None) -> Trainer:
     """`axis_name`: build the train step for `parallel.make_sharded_train_chunk`."""
-    env = make_env(resolved)
-    reset_fn, step_fn = env.bind()
-    init, train_step = ppo.make_train_step(reset_fn, step_fn, resolved.ppo, action_size=12,
-                                           axis_name=axis_name)
     num_seeds = resolved.train.num_seeds
-    hyper = resolved.hyper
+    traced = _traced(resolved.env, resolved.terrain, resolved.ppo, resolved.train.seed,
+                     num_seeds, axis_name)
+    init_one, hyper = traced.init_one, resolved.hyper
     if num_seeds > 1:
         batched_hyper = ppo.batch_hyper(hyper, num_seeds)
-        init_one = init
         init = lambda key: jax.vmap(init_one)(jax.random.split(key, num_seeds), batched_hyper)  # noqa: E731
-        train_step = jax.vmap(train_step)
     else:
-        init_one = init
         init = lambda key: init_one(key, hyper)  # noqa: E731
-    policy_fn = ppo.make_policy(resolved.ppo, ppo.env_sizes(reset_fn, 12))
-    return Trainer(resolved, env, init, train_step, policy_fn)
+    return Trainer(resolved, traced.env, init, traced.train_step, traced.policy_fn,
+                   traced.chunks)
 
 
 def _prepare_new_dir(path: str) -> None:
@@ -145,7 +171,6 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
     from catwalk_jax.runlog import RunLogger  # tqdm/tensorboardX only once a run starts
 
     log = RunLogger(out_dir, cfg.iterations, start_iteration, cfg.progress, cfg.tensorboard)
-    chunks: dict[int, Any] = {}
     meta = {"experiment": cfg.experiment, "num_seeds": cfg.num_seeds}
     summary: dict[str, Any] = {"experiment": cfg.experiment, "out_dir": out_dir}
     t_start = time.time()
@@ -162,14 +187,14 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
         metrics: dict[str, float] = {}
         while iteration < cfg.iterations:
             k = min(cfg.chunk_iterations, cfg.iterations - iteration)
-            first = k not in chunks
+            first = (k, mesh) not in trainer.chunks
             if first:
-                chunks[k] = (ppo.make_train_chunk(trainer.train_step, k) if mesh is None else
-                             parallel.make_sharded_train_chunk(trainer.train_step, k, mesh,
-                                                               env_axis))
+                trainer.chunks[k, mesh] = (
+                    ppo.make_train_chunk(trainer.train_step, k) if mesh is None else
+                    parallel.make_sharded_train_chunk(trainer.train_step, k, mesh, env_axis))
                 log.note(f"compiling the train step (XLA, {k} iterations per chunk) ...")
             t0 = time.time()
-            state, device_metrics = chunks[k](state)
+            state, device_metrics = trainer.chunks[k, mesh](state)
             metrics = _host_metrics(device_metrics)
             finite = bool(_all_finite_jit(state))
             elapsed = time.time() - t0

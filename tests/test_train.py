@@ -79,17 +79,22 @@ def test_interrupt_and_resume_matches_uninterrupted(smoke_run, tmp_path):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
-def test_multirun_and_vmapped_seeds(tmp_path):
+def test_multirun_and_vmapped_seeds(tmp_path, capsys):
     root = str(tmp_path / "sweep")
-    assert train.main(["-m", "experiment=smoke", "seed=0,1", "iterations=1", "tensorboard=false",
-                       f"out_dir={root}"]) == 0
+    assert train.main(["-m", "experiment=smoke", "hyper.learning_rate=0.003,0.0003",
+                       "iterations=1", "tensorboard=false", f"out_dir={root}"]) == 0
     assert sorted(os.listdir(root)) == ["0", "1"]
     p0 = json.load(open(os.path.join(root, "0", "summary.json")))
     p1 = json.load(open(os.path.join(root, "1", "summary.json")))
     assert p0["final_metrics"]["train/value_loss"] != p1["final_metrics"]["train/value_loss"]
+    # Only traced hyperparameters differ: the second run reuses the first one's compiled step.
+    second_run = capsys.readouterr().out.split("[multirun]")[2]
+    assert "hyper.learning_rate=0.0003" in second_run
+    assert "compiling the train step" not in second_run
     seeds = str(tmp_path / "seeds")
     assert train.main(["experiment=smoke", "num_seeds=2", "iterations=1", "tensorboard=false",
                        f"out_dir={seeds}"]) == 0
+    assert "compiling the train step" in capsys.readouterr().out  # a new static config
     assert os.path.isfile(os.path.join(seeds, "policy.npz"))
 
 
