@@ -58,7 +58,7 @@ train() {  # name minutes mem_fraction overrides...
   note "train $name: $*"
   XLA_PYTHON_CLIENT_MEM_FRACTION=$frac timeout $(( ${minutes%.*} * 60 + 240 )) \
     python3 -m catwalk_jax.train experiment=$name time_limit_min=$minutes iterations=100000 \
-    checkpoint_every=0 evaluate=false progress=false tensorboard=false \
+    checkpoint_every=0 export_every=100 evaluate=false progress=false tensorboard=false \
     out_dir=$C/runs/$name "$@" > $C/train_$name.log 2>&1
   note "train $name exit $? ; $(tail -n 1 $C/train_$name.log)"
 }

@@ -47,6 +47,8 @@ def training_record(summary: dict, command: str, shared_with: list[str], date: s
         "env_steps": summary.get("env_steps"),
         "steady_env_steps_per_s": round(float(summary.get("steady_env_steps_per_s", 0.0)), 1),
     }
+    if summary.get("in_progress"):  # exported by `export_every` from a run that was cut short
+        record["cut_short_at_iteration"] = summary.get("iterations")
     for key, metric in FINAL_FIGURES.items():
         if metric in final:
             record[key] = round(float(final[metric]), 5)

@@ -52,6 +52,7 @@ class TrainConfig:
     iterations: int = 100  # PPO iterations (train steps) in total
     chunk_iterations: int = 10  # train steps per jitted chunk: log/checkpoint granularity
     checkpoint_every: int = 100  # iterations between checkpoints (0: only at the end)
+    export_every: int = 0  # iterations between policy.npz + summary.json exports (0: at the end)
     time_limit_min: float = 0.0  # stop cleanly (checkpoint, export) after this long; 0: none
     out_dir: str = ""  # default: runs/<experiment>-<timestamp>
     resume: str = ""  # a run folder to continue from its last checkpoint
@@ -151,8 +152,9 @@ def resolve(cfg: Any) -> Resolved:
     for name in ("iterations", "chunk_iterations", "num_seeds"):
         if getattr(obj, name) < 1:
             raise ConfigError(f"{name}={getattr(obj, name)} must be >= 1")
-    if obj.checkpoint_every < 0:
-        raise ConfigError(f"checkpoint_every={obj.checkpoint_every} must be >= 0")
+    for name in ("checkpoint_every", "export_every"):
+        if getattr(obj, name) < 0:
+            raise ConfigError(f"{name}={getattr(obj, name)} must be >= 0 (0: only at the end)")
     if obj.num_devices < 0:
         raise ConfigError(f"num_devices={obj.num_devices} must be >= 0 (0: all local devices)")
     section = obj.terrain

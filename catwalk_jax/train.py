@@ -7,7 +7,8 @@
 
 Each run writes one folder: config.yaml (resolved), metrics.jsonl, tensorboard/, checkpoints/
 (orbax, every `checkpoint_every` iterations and at the end), policy.npz (the exported actor
-with its normalizer, see export.py) and summary.json. The host loop only logs and
+with its normalizer, see export.py) and summary.json (at the end, and every `export_every`
+iterations marked in_progress). The host loop only logs and
 checkpoints between jitted chunks of `chunk_iterations` train steps; nothing in a chunk
 leaves the device. A user mistake gets a one-line error and exit code 2, before any folder is
 created or touched; non-finite training stops with exit code 3, keeping the last good
@@ -137,6 +138,19 @@ def _host_metrics(metrics: dict) -> dict[str, float]:
     return out
 
 
+def _crossed(every: int, iteration: int, k: int) -> bool:
+    """Whether the chunk that ended at `iteration` (k train steps) passed a multiple of
+    `every` (0: never)."""
+    return bool(every) and iteration // every > (iteration - k) // every
+
+
+def _write_summary(out_dir: str, summary: dict) -> None:
+    tmp = os.path.join(out_dir, ".summary.json.tmp")
+    with open(tmp, "w") as f:
+        json.dump(summary, f, indent=1)
+    os.replace(tmp, os.path.join(out_dir, "summary.json"))
+
+
 def _all_finite(state: ppo.TrainState) -> jax.Array:
     leaves = jax.tree.leaves(state.params)
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
@@ -214,8 +228,7 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
                     f"{iteration}; training stopped"
                 )
             log.log(iteration, env_steps, metrics)
-            due = cfg.checkpoint_every and (iteration // cfg.checkpoint_every
-                                            > (iteration - k) // cfg.checkpoint_every)
+            due = _crossed(cfg.checkpoint_every, iteration, k)
             out_of_time = bool(cfg.time_limit_min) and (
                 time.time() - t_start > 60.0 * cfg.time_limit_min)
             if out_of_time:
@@ -228,6 +241,12 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
                 last_saved = iteration
             if out_of_time:
                 break
+            if _crossed(cfg.export_every, iteration, k) and iteration < cfg.iterations:
+                # A run cut short (a lost GPU lease) still leaves a policy and its figures.
+                _export(trainer, state, out_dir)
+                _write_summary(out_dir, {**summary, "in_progress": True, **_summary(
+                    resolved, state, metrics, time.time() - t_start, compile_s, steady_steps,
+                    steady_s, iteration)})
         summary.update(_summary(resolved, state, metrics, time.time() - t_start, compile_s,
                                 steady_steps, steady_s, iteration))
     except NonFiniteError as err:
@@ -238,8 +257,7 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
         raise
     log.close()
     _export(trainer, state, out_dir)
-    with open(os.path.join(out_dir, "summary.json"), "w") as f:
-        json.dump(summary, f, indent=1)
+    _write_summary(out_dir, summary)
     if cfg.evaluate:
         _evaluate(cfg, out_dir)
     return summary

@@ -52,6 +52,17 @@ def test_ship_writes_header_provenance_and_config(run_dir, tmp_path):
     assert (out / "blind_rough.yaml").read_text() == (run_dir / "config.yaml").read_text()
     with np.load(run_dir / "policy.npz") as a, np.load(out / "blind_rough.npz") as b:
         assert np.array_equal(a["layer0_w"], b["layer0_w"])
+    assert "cut_short_at_iteration" not in training
+
+
+def test_ship_of_a_run_cut_short_says_where(run_dir, tmp_path):
+    summary = json.loads((run_dir / "summary.json").read_text())
+    (run_dir / "summary.json").write_text(json.dumps({**summary, "in_progress": True}))
+    out = tmp_path / "policies"
+    assert ship_policy.main([str(run_dir), "--name", "blind_rough", "--commit", "abc1234",
+                             "--command", "c", "--out-dir", str(out)]) == 0
+    training = deploy.Policy.load(str(out / "blind_rough.npz")).meta["training"]
+    assert training["cut_short_at_iteration"] == 1050
 
 
 def test_ship_refuses_to_overwrite_and_names_missing_files(run_dir, tmp_path, capsys):

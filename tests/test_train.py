@@ -79,6 +79,27 @@ def test_interrupt_and_resume_matches_uninterrupted(smoke_run, tmp_path):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+def test_export_every_leaves_a_policy_when_a_run_is_cut_short(tmp_path, monkeypatch):
+    from catwalk_jax import deploy, runlog
+
+    real_log = runlog.RunLogger.log
+
+    def log_then_die_at_3(self, iteration, env_steps, metrics):
+        if iteration == 3:
+            raise KeyboardInterrupt  # the machine is taken back mid-run
+        real_log(self, iteration, env_steps, metrics)
+
+    monkeypatch.setattr(runlog.RunLogger, "log", log_then_die_at_3)
+    out = str(tmp_path / "cut")
+    with pytest.raises(KeyboardInterrupt):
+        train.main(SMOKE + [f"out_dir={out}", "iterations=4", "export_every=2"])
+    summary = json.load(open(os.path.join(out, "summary.json")))
+    assert summary["in_progress"] is True and summary["iterations"] == 2
+    assert summary["env_steps"] == 2 * 16 and "train/value_loss" in summary["final_metrics"]
+    assert deploy.read_meta(os.path.join(out, "policy.npz"))["iterations"] == 2
+    assert not any(name.startswith(".") for name in os.listdir(out))  # no temporary left
+
+
 def test_multirun_and_vmapped_seeds(tmp_path, capsys):
     root = str(tmp_path / "sweep")
     assert train.main(["-m", "experiment=smoke", "hyper.learning_rate=0.003,0.0003",
