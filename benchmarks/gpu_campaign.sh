@@ -18,7 +18,8 @@
 # PLAN bench (what 2026-12-14's third lease left unmeasured): env at 16,384, our PPO at 4,096,
 # brax's PPO at 4,096 and our PPO at 16,384 (BENCH_S, default 540), then the vision benchmark
 # with PPO at 3,072 envs (VBENCH_S, default 300).
-# PLAN finish (what #7 still lacks): the `bench` plan's benchmark (BENCH_S, default 480), then
+# PLAN finish (what #7 still lacks): the `bench` plan's benchmark (BENCH_S, default 480; 0
+# skips it: its rows were measured on 2026-12-15), then
 # isaaclab_like (8,192 envs, heading commands) alone until the deadline: epoch seconds in
 # $C/deadline (a later device call writes it once the lease's time left is known), else
 # LEASE_END - 60 (LEASE_END: epoch seconds when the lease's device time runs out, worked out
@@ -69,8 +70,9 @@ train() {  # name minutes mem_fraction overrides...
 nvidia-smi --query-gpu=timestamp,utilization.gpu,memory.used --format=csv -l 15 > $C/gpu_util.csv 2>&1 &
 UTIL_PID=$!
 
-bench_rough() {  # seconds [ppo batch sizes]; BENCH_ENVS: the raw env batch sizes
+bench_rough() {  # seconds (0: skip) [ppo batch sizes]; BENCH_ENVS: the raw env batch sizes
   local seconds=$1; shift
+  [ "$seconds" = 0 ] && { note "bench blind_rough skipped (0 s)"; return; }
   note "bench blind_rough"
   XLA_PYTHON_CLIENT_MEM_FRACTION=0.85 timeout $seconds python3 -m catwalk_jax.bench \
     experiment=blind_rough --batch-sizes ${BENCH_ENVS:-1024 4096 8192 16384} \
