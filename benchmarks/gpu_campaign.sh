@@ -24,7 +24,9 @@
 # $C/deadline (a later device call writes it once the lease's time left is known), else
 # LEASE_END - 60 (LEASE_END: epoch seconds when the lease's device time runs out, worked out
 # on the calling machine as `date +%s` + budget_left_s when the call is made, so the start-up
-# minutes are already off it), else DEADLINE_S (default 1300) after the start. The two flat
+# minutes are already off it), else DEADLINE_S (default 1300) after the start. INIT_FROM: a
+# run folder (one an earlier lease's collect brought back, carried in) whose learner/ the run
+# starts from, so that training goes on across leases. The two flat
 # policies are not retrained: their shipped runs converged (benchmarks/convergence.py), so the
 # GPU goes to the one that did not.
 # Order = priority: a lease may end early.
@@ -43,7 +45,7 @@ if [ "${1:-}" = start ]; then
   git status --short > $C/git_status.txt 2>/dev/null || true
   setsid nohup env ROUGH_MIN=${ROUGH_MIN:-14} VISION_MIN=${VISION_MIN:-13} \
     BENCH_S=${BENCH_S:-} VBENCH_S=${VBENCH_S:-} DEADLINE_S=${DEADLINE_S:-1300} \
-    LEASE_END=${LEASE_END:-} \
+    LEASE_END=${LEASE_END:-} INIT_FROM=${INIT_FROM:+$(realpath "$INIT_FROM")} \
     bash $C/src/benchmarks/gpu_campaign.sh run $PLAN > $C/driver.log 2>&1 < /dev/null &
   sleep 2; echo "campaign $PLAN started (pid $!)"; exit 0
 fi
@@ -102,7 +104,7 @@ elif [ $PLAN = finish ]; then
   minutes=$(awk -v s=$(( deadline - $(date +%s) - 100 )) 'BEGIN { printf "%.1f", s / 60 }')
   note "deadline $deadline: $minutes min for isaaclab_like"
   if awk -v m=$minutes 'BEGIN { exit !(m >= 3) }'; then
-    train isaaclab_like $minutes 0.85 ppo.num_envs=8192
+    train isaaclab_like $minutes 0.85 ppo.num_envs=8192 ${INIT_FROM:+init_from=$INIT_FROM}
   fi
 elif [ $PLAN = vision ]; then  # VISION_MIN=0: the benchmark alone
   [ "${VISION_MIN:-13}" != 0 ] && train vision_rough ${VISION_MIN:-13} 0.85 ppo.num_envs=3072

@@ -94,6 +94,13 @@ def restore(directory: str, abstract_state: Any, step: int | None = None) -> tup
             flat = manager.restore(step, args=ocp.args.StandardRestore(target))
             restored = [flat[f"{i:05d}"] if np.prod(x.shape) > 0 else np.zeros(x.shape, x.dtype)
                         for i, x in enumerate(leaves)]
+            misfit = next((i for i, (r, x) in enumerate(zip(restored, leaves))
+                           if np.shape(r) != x.shape), None)
+            if misfit is not None:  # orbax hands back the stored shape, whatever the target
+                path = jax.tree_util.tree_flatten_with_path(abstract_state)[0][misfit][0]
+                raise ValueError(f"{jax.tree_util.keystr(path)} has shape "
+                                 f"{np.shape(restored[misfit])}, this config's "
+                                 f"{leaves[misfit].shape}")
             state = jax.tree.unflatten(treedef, restored)
         except Exception as err:  # orbax raises many types for damaged or mismatched files
             reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__

@@ -4,11 +4,13 @@
     python -m catwalk_jax.train -m seed=0,1,2 hyper.learning_rate=1e-3,3e-4   # 6 runs
     python -m catwalk_jax.train experiment=smoke num_seeds=4                  # 4 vmapped seeds
     python -m catwalk_jax.train resume=runs/blind_rough-20261214-101500 iterations=3000
+    python -m catwalk_jax.train experiment=blind_rough init_from=runs/cut-short  # warm start
 
 Each run writes one folder: config.yaml (resolved), metrics.jsonl, tensorboard/, checkpoints/
 (orbax, every `checkpoint_every` iterations and at the end), policy.npz (the exported actor
-with its normalizer, see export.py) and summary.json (at the end, and every `export_every`
-iterations marked in_progress). The host loop only logs and
+with its normalizer, see export.py), learner/ (the train state without the envs, for
+`init_from`, see warm_start.py) and summary.json (these three at the end, and every
+`export_every` iterations, the summary then marked in_progress). The host loop only logs and
 checkpoints between jitted chunks of `chunk_iterations` train steps; nothing in a chunk
 leaves the device. A user mistake gets a one-line error and exit code 2, before any folder is
 created or touched; non-finite training stops with exit code 3, keeping the last good
@@ -32,7 +34,7 @@ import numpy as np
 
 from catwalk_jax import checkpoint as ckpt
 from catwalk_jax import config as config_lib
-from catwalk_jax import deploy, parallel, ppo
+from catwalk_jax import deploy, parallel, ppo, warm_start
 from catwalk_jax import env as env_lib
 from catwalk_jax.config import ConfigError
 
@@ -171,6 +173,9 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
     ckpt_dir = os.path.join(out_dir, "checkpoints")
 
     start_iteration = 0
+    learned = None
+    if cfg.init_from and not resume:  # before the new folder: a misfit leaves nothing behind
+        learned = warm_start.restore(cfg.init_from, jax.eval_shape(trainer.init, key))
     if resume:
         abstract = jax.eval_shape(trainer.init, key)
         start_iteration, state = ckpt.restore(ckpt_dir, abstract)
@@ -186,7 +191,13 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
 
     log = RunLogger(out_dir, cfg.iterations, start_iteration, cfg.progress, cfg.tensorboard)
     meta = {"experiment": cfg.experiment, "num_seeds": cfg.num_seeds}
+
+    def host(tree):
+        return tree if mesh is None else parallel.to_host(tree)
+
     summary: dict[str, Any] = {"experiment": cfg.experiment, "out_dir": out_dir}
+    if learned is not None:
+        summary["init_from"] = cfg.init_from
     t_start = time.time()
     compile_s = 0.0
     steady_steps, steady_s = 0, 0.0
@@ -197,6 +208,11 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
             init = trainer.init if mesh is None else parallel.make_sharded_init(
                 trainer.init, mesh, env_axis)
             state = init(key)
+            if learned is not None:
+                log.note(f"warm start: the learner of {cfg.init_from}")
+                state = warm_start.merge(state, learned)
+                state = (jax.device_put(state) if mesh is None
+                         else parallel.shard_train_state(state, mesh, env_axis))
         iteration = start_iteration
         metrics: dict[str, float] = {}
         while iteration < cfg.iterations:
@@ -236,14 +252,14 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
                          f"{iteration}; saving and stopping")
                 summary["stopped_by_time_limit"] = True
             if due or iteration >= cfg.iterations or out_of_time:
-                ckpt.save(ckpt_dir, iteration, state if mesh is None else parallel.to_host(state),
-                          meta)
+                ckpt.save(ckpt_dir, iteration, host(state), meta)
                 last_saved = iteration
             if out_of_time:
                 break
             if _crossed(cfg.export_every, iteration, k) and iteration < cfg.iterations:
                 # A run cut short (a lost GPU lease) still leaves a policy and its figures.
                 _export(trainer, state, out_dir)
+                warm_start.save(out_dir, iteration, host(state), meta)
                 _write_summary(out_dir, {**summary, "in_progress": True, **_summary(
                     resolved, state, metrics, time.time() - t_start, compile_s, steady_steps,
                     steady_s, iteration)})
@@ -257,6 +273,7 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
         raise
     log.close()
     _export(trainer, state, out_dir)
+    warm_start.save(out_dir, iteration, host(state), meta)
     _write_summary(out_dir, summary)
     if cfg.evaluate:
         _evaluate(cfg, out_dir)
@@ -355,6 +372,11 @@ def _plan(overrides: list[str]) -> tuple[config_lib.Resolved, Any, str, bool]:
         raw = config_lib.compose(overrides)
     resolved = config_lib.resolve(raw)
     _mesh(resolved.train.num_devices, resolved.ppo.num_envs)  # enough devices, divisible envs
+    init_from = resolved.train.init_from
+    if init_from and not resume_dir and not warm_start.has_learner(init_from):
+        raise ConfigError(f"init_from={init_from!r}: no learner checkpoint in "
+                          f"{os.path.join(init_from, warm_start.LEARNER_DIR)} (a run saves one "
+                          f"at its end and every export_every iterations)")
     out_dir = resolved.train.out_dir or _default_out_dir(resolved.train.experiment)
     raw.out_dir = out_dir
     return resolved, raw, out_dir, bool(resume_dir)

@@ -57,14 +57,15 @@ def smoke_run(tmp_path_factory):
 def test_smoke_writes_every_output(smoke_run):
     files = set(os.listdir(smoke_run))
     assert {"config.yaml", "metrics.jsonl", "tensorboard", "checkpoints", "policy.npz",
-            "summary.json"} <= files
+            "learner", "summary.json"} <= files
     assert any(f.startswith("events.") for f in os.listdir(os.path.join(smoke_run, "tensorboard")))
     lines = [json.loads(x) for x in open(os.path.join(smoke_run, "metrics.jsonl"))]
     assert [r["iteration"] for r in lines] == [1, 2, 3, 4]
     assert all(np.isfinite(r["train/value_loss"]) for r in lines)
     summary = json.load(open(os.path.join(smoke_run, "summary.json")))
     assert summary["iterations"] == 4 and summary["env_steps"] == 4 * 16
-    steps = sorted(int(s) for s in os.listdir(os.path.join(smoke_run, "checkpoints")) if s.isdigit())
+    ckpts = os.listdir(os.path.join(smoke_run, "checkpoints"))
+    steps = sorted(int(s) for s in ckpts if s.isdigit())
     assert steps[-1] == 4
 
 
@@ -98,6 +99,40 @@ def test_export_every_leaves_a_policy_when_a_run_is_cut_short(tmp_path, monkeypa
     assert summary["env_steps"] == 2 * 16 and "train/value_loss" in summary["final_metrics"]
     assert deploy.read_meta(os.path.join(out, "policy.npz"))["iterations"] == 2
     assert not any(name.startswith(".") for name in os.listdir(out))  # no temporary left
+
+
+def test_init_from_carries_the_learner_into_fresh_envs(smoke_run, tmp_path):
+    from catwalk_jax import warm_start
+
+    resolved = config_lib.resolve(config_lib.load_run_config(smoke_run))
+    trainer = train.build(resolved)
+    fresh = trainer.init(jax.random.PRNGKey(7))
+    merged = warm_start.merge(fresh, warm_start.restore(smoke_run, fresh))
+    _, final_params = _final_params(smoke_run)  # the full checkpoint at the run's end
+    for a, b in zip(jax.tree.leaves(merged.params), final_params):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert int(merged.normalizer.policy.count) > 0 == int(fresh.normalizer.policy.count)
+    for a, b in zip(jax.tree.leaves(merged.env_state), jax.tree.leaves(fresh.env_state)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert int(merged.iteration) == 0
+    out = str(tmp_path / "warm")
+    assert train.main(SMOKE + [f"out_dir={out}", "iterations=1", f"init_from={smoke_run}",
+                               "hyper.learning_rate=0.0002"]) == 0
+    summary = json.load(open(os.path.join(out, "summary.json")))
+    assert summary["init_from"] == smoke_run and summary["iterations"] == 1
+
+
+def test_init_from_a_misfit_is_refused_before_any_folder(smoke_run, tmp_path, capsys):
+    for bad, needle in [(str(tmp_path / "nope"), "no learner checkpoint"),
+                        (smoke_run, "does not match this config")]:
+        out = tmp_path / "never"
+        _expect_usage_error(["experiment=smoke", f"out_dir={out}", f"init_from={bad}",
+                             "ppo.actor_hidden_sizes=[16,16]"], capsys, needle)
+        assert not out.exists()
+    before = sorted(os.listdir(smoke_run))
+    _expect_usage_error([f"resume={smoke_run}", "ppo.actor_hidden_sizes=[16,16]"], capsys,
+                        "['Dense_0']['bias'] has shape (32,), this config's (16,)")
+    assert sorted(os.listdir(smoke_run)) == before
 
 
 def test_multirun_and_vmapped_seeds(tmp_path, capsys):
