@@ -333,3 +333,16 @@ def test_train_final_export_writes_the_vision_policy(run_dir, tmp_path):
         export.export_policy(str(tmp_path / "wrong.npz"), state.params.actor,
                              state.normalizer.policy, trainer.resolved.env, wrong)
     assert not (tmp_path / "wrong.npz").exists()
+
+
+def test_vision_learner_round_trip_keeps_the_recurrent_actor(run_dir, tmp_path):
+    from catwalk_jax import warm_start
+
+    _, _, state = run_dir
+    warm_start.save(str(tmp_path), 7, state, {"experiment": "vision_rough"})
+    fresh = jax.tree.map(np.zeros_like, state)
+    merged = warm_start.merge(fresh, warm_start.restore(str(tmp_path), fresh))
+    for a, b in zip(jax.tree.leaves(merged.params), jax.tree.leaves(state.params)):
+        np.testing.assert_array_equal(a, b)  # CNN, GRU and estimator weights all come back
+    for a in jax.tree.leaves((merged.env_state, merged.policy_carry)):
+        assert not np.any(a)  # the new run's envs and GRU state
