@@ -26,9 +26,9 @@
 # on the calling machine as `date +%s` + budget_left_s when the call is made, so the start-up
 # minutes are already off it), else DEADLINE_S (default 1300) after the start. INIT_FROM: a
 # run folder (one an earlier lease's collect brought back, carried in) whose learner/ the run
-# starts from, so that training goes on across leases. The two flat
-# policies are not retrained: their shipped runs converged (benchmarks/convergence.py), so the
-# GPU goes to the one that did not.
+# starts from, so that training goes on across leases. The two flat policies are not
+# retrained: their shipped runs converged (benchmarks/convergence.py), so the GPU goes to the
+# one that did not.
 # Order = priority: a lease may end early.
 # Expects PYTHONPATH to hold the carried wheels (see ../shared/device/wheels.sh).
 set -u

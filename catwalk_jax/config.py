@@ -52,7 +52,7 @@ class TrainConfig:
     iterations: int = 100  # PPO iterations (train steps) in total
     chunk_iterations: int = 10  # train steps per jitted chunk: log/checkpoint granularity
     checkpoint_every: int = 100  # iterations between checkpoints (0: only at the end)
-    export_every: int = 0  # iterations between policy.npz + summary.json exports (0: at the end)
+    export_every: int = 0  # iterations between policy.npz/learner/summary.json writes (0: end)
     time_limit_min: float = 0.0  # stop cleanly (checkpoint, export) after this long; 0: none
     out_dir: str = ""  # default: runs/<experiment>-<timestamp>
     resume: str = ""  # a run folder to continue from its last checkpoint

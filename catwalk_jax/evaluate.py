@@ -190,7 +190,7 @@ def _evaluate_policy(name, path, policy, env, settings, columns, level, terrain_
     report = gait.compute_metrics(record)
     labels = [cmd_label(c) for c in cmds]
     per_cmd = {
-        label: gait.json_safe(gait.compute_metrics(rollout.subset(
+        label: gait.json_safe(gait.compute_metrics(gait.select_episodes(
             record, [i for i in range(n) if labels[i] == label])).scalars)
         for label in dict.fromkeys(labels)
     }  # fmt: skip

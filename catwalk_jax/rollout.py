@@ -414,11 +414,6 @@ def sweep(
     return rows
 
 
-def subset(record: gait.GaitRecord, episodes: list[int]) -> gait.GaitRecord:
-    """The record restricted to the given episodes (axis 1)."""
-    return gait.select_episodes(record, episodes)
-
-
 def render_model(env, base_xy: np.ndarray, margin: float = 3.0):
     """A MjModel whose heightfield is only the patch of the map around `base_xy` [T, 2]
     (+ margin), and a smaller shadow map: in software GL a full map of 1M cells takes about

@@ -33,8 +33,7 @@ COMPARE_KEYS = ("falls", "episodes", "survival_time_s", "track_err_xy", "track_e
 # Per-step signals -> GaitRecord -> metrics.
 
 
-def gait_record(steps: list, dt: float, mass: float,
-                tracking_sigma: float = gait.TRACKING_SIGMA) -> gait.GaitRecord:
+def gait_record(steps: list, dt: float, mass: float, tracking_sigma: float) -> gait.GaitRecord:
     """GaitRecord [T, N] from per-step (signals, command, fell, out), one column per episode.
 
     An episode ends at a fall or at leaving the field; as in rollout.to_gait_record the ending
@@ -67,8 +66,7 @@ def gait_record(steps: list, dt: float, mass: float,
     )  # fmt: skip
 
 
-def summarize(steps: list, dt: float, mass: float,
-              tracking_sigma: float = gait.TRACKING_SIGMA) -> dict:
+def summarize(steps: list, dt: float, mass: float, tracking_sigma: float) -> dict:
     """falls, tracking errors, gait class shares and all gait.compute_metrics scalars."""
     if not steps:
         return {"falls": None, "track_err_xy": None, "track_err_yaw": None, "gait_shares": {},

@@ -201,6 +201,17 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
     t_start = time.time()
     compile_s = 0.0
     steady_steps, steady_s = 0, 0.0
+
+    def figures() -> dict:
+        return _summary(resolved, state, metrics, time.time() - t_start, compile_s,
+                        steady_steps, steady_s, iteration)
+
+    def write_outputs(run_summary: dict) -> None:
+        """policy.npz, learner/ and summary.json of the state at `iteration`."""
+        _export(trainer, state, out_dir)
+        warm_start.save(out_dir, iteration, host(state), meta)
+        _write_summary(out_dir, run_summary)
+
     last_saved = start_iteration if resume else None
     try:
         if state is None:
@@ -258,13 +269,8 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
                 break
             if _crossed(cfg.export_every, iteration, k) and iteration < cfg.iterations:
                 # A run cut short (a lost GPU lease) still leaves a policy and its figures.
-                _export(trainer, state, out_dir)
-                warm_start.save(out_dir, iteration, host(state), meta)
-                _write_summary(out_dir, {**summary, "in_progress": True, **_summary(
-                    resolved, state, metrics, time.time() - t_start, compile_s, steady_steps,
-                    steady_s, iteration)})
-        summary.update(_summary(resolved, state, metrics, time.time() - t_start, compile_s,
-                                steady_steps, steady_s, iteration))
+                write_outputs({**summary, "in_progress": True, **figures()})
+        summary.update(figures())
     except NonFiniteError as err:
         where = (f"last good checkpoint: iteration {last_saved} in {ckpt_dir}"
                  if last_saved is not None else "no checkpoint was saved yet")
@@ -272,9 +278,7 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
         log.close()
         raise
     log.close()
-    _export(trainer, state, out_dir)
-    warm_start.save(out_dir, iteration, host(state), meta)
-    _write_summary(out_dir, summary)
+    write_outputs(summary)
     if cfg.evaluate:
         _evaluate(cfg, out_dir)
     return summary

@@ -259,7 +259,7 @@ def test_gait_record_splits_episodes():
         (False, False)] * 2  # fmt: skip
     steps = [(dict(sig, base_height=np.float64(i)), np.zeros(3), f, o)
              for i, (f, o) in enumerate(flags)]  # fmt: skip
-    rec = sim2sim.gait_record(steps, 0.02, 12.0)
+    rec = sim2sim.gait_record(steps, 0.02, 12.0, 0.25)
     assert rec.shape == (6, 3)  # episodes of 4 (fall), 6 (out of bounds) and 2 steps
     assert rec.alive.sum(0).tolist() == [3, 5, 2] and rec.fell.sum(0).tolist() == [1, 0, 0]
     assert rec.base_height[:, 1].tolist() == [4, 5, 6, 7, 8, 9]
