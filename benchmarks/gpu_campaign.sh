@@ -29,14 +29,18 @@
 # starts from, so that training goes on across leases. The two flat policies are not
 # retrained: their shipped runs converged (benchmarks/convergence.py), so the GPU goes to the
 # one that did not.
+# PLAN pair (2026-12-15, second lease): isaaclab_like and blind_rough (8,192 envs each, heading
+# commands) side by side until the deadline worked out as for `finish`: the first had not
+# converged, the second was still gaining return; sharing the GPU halves each one's steps/s,
+# but both runs get the lease (their alone throughput is measured above).
 # Order = priority: a lease may end early.
 # Expects PYTHONPATH to hold the carried wheels (see ../shared/device/wheels.sh).
 set -u
 C=/tmp/campaign
 PLAN=${2:-blind4}
 if [ "${1:-}" = start ]; then
-  case $PLAN in blind4|rough20|rough_vision|vision|bench|finish) ;;
-    *) echo "error: plan '$PLAN' unknown; allowed: blind4, rough20, rough_vision, vision, bench, finish" >&2
+  case $PLAN in blind4|rough20|rough_vision|vision|bench|finish|pair) ;;
+    *) echo "error: plan '$PLAN' unknown; allowed: blind4, rough20, rough_vision, vision, bench, finish, pair" >&2
        exit 2;; esac
   mkdir -p $C && rm -rf $C/src && mkdir $C/src
   cp -r catwalk_jax experiments benchmarks pyproject.toml $C/src/
@@ -94,17 +98,25 @@ if [ $PLAN = rough_vision ]; then
 elif [ $PLAN = bench ]; then
   BENCH_ENVS=16384 bench_rough ${BENCH_S:-540} 4096 16384
   VBENCH_S=${VBENCH_S:-300} VBENCH_PPO=3072
-elif [ $PLAN = finish ]; then
-  BENCH_ENVS=16384 bench_rough ${BENCH_S:-480} 4096 16384
+elif [ $PLAN = finish ] || [ $PLAN = pair ]; then
+  [ $PLAN = finish ] && BENCH_ENVS=16384 bench_rough ${BENCH_S:-480} 4096 16384
   VBENCH_S=${VBENCH_S:-0}
   if [ -e $C/deadline ]; then deadline=$(cat $C/deadline)
   elif [ -n "${LEASE_END:-}" ]; then deadline=$(( LEASE_END - 60 ))
   else deadline=$(( STARTED + ${DEADLINE_S:-1300} )); fi
   # 100 s: the compile (~60 s), the overrun past the time limit (~30 s), packing the results
   minutes=$(awk -v s=$(( deadline - $(date +%s) - 100 )) 'BEGIN { printf "%.1f", s / 60 }')
-  note "deadline $deadline: $minutes min for isaaclab_like"
-  if awk -v m=$minutes 'BEGIN { exit !(m >= 3) }'; then
+  note "deadline $deadline: $minutes min of training (plan $PLAN)"
+  if ! awk -v m=$minutes 'BEGIN { exit !(m >= 3) }'; then :
+  elif [ $PLAN = finish ]; then
     train isaaclab_like $minutes 0.85 ppo.num_envs=8192 ${INIT_FROM:+init_from=$INIT_FROM}
+  else
+    train isaaclab_like $minutes 0.42 ppo.num_envs=8192 &
+    first=$!
+    sleep 40  # stagger the compiles
+    train blind_rough $(awk -v m=$minutes 'BEGIN { printf "%.1f", m - 0.7 }') 0.42 \
+      ppo.num_envs=8192 &
+    wait $first $!  # not a bare `wait`: the nvidia-smi logger never ends
   fi
 elif [ $PLAN = vision ]; then  # VISION_MIN=0: the benchmark alone
   [ "${VISION_MIN:-13}" != 0 ] && train vision_rough ${VISION_MIN:-13} 0.85 ppo.num_envs=3072
