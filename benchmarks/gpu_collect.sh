@@ -1,12 +1,22 @@
 #!/usr/bin/env bash
-# Wait until the campaign is done or SECONDS pass, then pack what exists into $OUT.
+# Wait until the campaign is done or SECONDS pass, then pack what exists into $OUT. It also
+# packs every PACK_S seconds (default 60) while waiting: a call cut at the lease's last second
+# still brings back the newest export.
 # usage: bash benchmarks/gpu_collect.sh SECONDS
 C=/tmp/campaign
+pack() {  # into a temporary name first: a call killed mid-pack keeps the previous archive
+  (cd $C && tar czf $OUT/.results.tar.gz --exclude=checkpoints --exclude=src \
+    --exclude=jax_cache --exclude=tensorboard . 2>/dev/null) && \
+    mv $OUT/.results.tar.gz $OUT/results.tar.gz
+}
 end=$((SECONDS + ${1:-60}))
-while [ ! -e $C/DONE ] && [ $SECONDS -lt $end ]; do sleep 5; done
+next_pack=$((SECONDS + ${PACK_S:-60}))
+while [ ! -e $C/DONE ] && [ $SECONDS -lt $end ]; do
+  sleep 5
+  [ $SECONDS -ge $next_pack ] && { pack; next_pack=$((SECONDS + ${PACK_S:-60})); }
+done
 [ -e $C/DONE ] && echo "campaign DONE" || echo "campaign still running"
-cd $C && tar czf $OUT/results.tar.gz --exclude=checkpoints --exclude=src --exclude=jax_cache \
-  --exclude=tensorboard . 2>/dev/null
+pack
 ls -la $OUT; nvidia-smi --query-gpu=utilization.gpu,memory.used --format=csv
 echo "== log"; cat $C/log.txt; echo "== driver"; tail -n 5 $C/driver.log
 for f in $C/train_*.log $C/bench*.log; do [ -e $f ] && { echo "== $f"; tail -n 6 $f; }; done
