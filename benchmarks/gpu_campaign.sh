@@ -33,6 +33,8 @@
 # commands) side by side until the deadline worked out as for `finish`: the first had not
 # converged, the second was still gaining return; sharing the GPU halves each one's steps/s,
 # but both runs get the lease (their alone throughput is measured above).
+# The last collect of a lease may pass STOP_AFTER (see gpu_collect.sh): the runs then stop
+# with SIGTERM and save, so LEASE_END can be the hopeful one (start-up minutes unknown).
 # Order = priority: a lease may end early.
 # Expects PYTHONPATH to hold the carried wheels (see ../shared/device/wheels.sh).
 set -u

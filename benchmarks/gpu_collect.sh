@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # Wait until the campaign is done or SECONDS pass, then pack what exists into $OUT. It also
 # packs every PACK_S seconds (default 60) while waiting: a call cut at the lease's last second
-# still brings back the newest export.
-# usage: bash benchmarks/gpu_collect.sh SECONDS
+# still brings back the newest export. STOP_AFTER=N: after N seconds send SIGTERM to the training
+# runs, which then save and export at the end of their chunk in flight (catwalk_jax.train), so
+# the last call of a lease, knowing the time left, ends them on time.
+# usage: [STOP_AFTER=N] [PACK_S=N] bash benchmarks/gpu_collect.sh SECONDS
 C=/tmp/campaign
 pack() {  # into a temporary name first: a call killed mid-pack keeps the previous archive
   (cd $C && tar czf $OUT/.results.tar.gz --exclude=checkpoints --exclude=src \
@@ -11,8 +13,13 @@ pack() {  # into a temporary name first: a call killed mid-pack keeps the previo
 }
 end=$((SECONDS + ${1:-60}))
 next_pack=$((SECONDS + ${PACK_S:-60}))
+stop_at=$((SECONDS + ${STOP_AFTER:-999999}))
 while [ ! -e $C/DONE ] && [ $SECONDS -lt $end ]; do
   sleep 5
+  if [ $SECONDS -ge $stop_at ]; then
+    echo "[$(date +%T)] SIGTERM to the training runs"; pkill -TERM -f '^python3 -m catwalk_jax.train'
+    stop_at=999999
+  fi
   [ $SECONDS -ge $next_pack ] && { pack; next_pack=$((SECONDS + ${PACK_S:-60})); }
 done
 [ -e $C/DONE ] && echo "campaign DONE" || echo "campaign still running"

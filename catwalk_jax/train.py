@@ -14,7 +14,9 @@ with its normalizer, see export.py), learner/ (the train state without the envs,
 checkpoints between jitted chunks of `chunk_iterations` train steps; nothing in a chunk
 leaves the device. A user mistake gets a one-line error and exit code 2, before any folder is
 created or touched; non-finite training stops with exit code 3, keeping the last good
-checkpoint.
+checkpoint. Ctrl-C or SIGTERM (a scheduler's preemption, a lease's end) stops a run at the end
+of the chunk in flight: it saves the checkpoint, policy.npz, learner/ and summary.json as at a
+normal end and exits with 128 + the signal's number (130, 143); a second Ctrl-C aborts at once.
 """
 
 from __future__ import annotations
@@ -23,7 +25,9 @@ import functools
 import json
 import math
 import os
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -44,6 +48,29 @@ EXIT_NON_FINITE = 3
 
 class NonFiniteError(RuntimeError):
     pass
+
+
+class _StopRequest:
+    """The first SIGINT/SIGTERM of a run, recorded for the host loop to act on between chunks
+    (a jitted chunk cannot be cut mid-way without losing it)."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def handle(self, signum, frame) -> None:
+        if self.signum is not None:  # asked twice: the user wants out now
+            raise KeyboardInterrupt
+        self.signum = signum
+        print(f"\n{signal.Signals(signum).name}: stopping after the chunk in flight and "
+              f"saving (again to abort)", file=sys.stderr, flush=True)
+
+    def install(self):
+        """Handle SIGINT and SIGTERM; returns the function that puts the old handlers back.
+        Off the main thread (signals reach only that one) it installs nothing."""
+        if threading.current_thread() is not threading.main_thread():
+            return lambda: None
+        previous = {s: signal.signal(s, self.handle) for s in (signal.SIGINT, signal.SIGTERM)}
+        return lambda: [signal.signal(s, h) for s, h in previous.items()]
 
 
 @dataclass
@@ -213,6 +240,8 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
         _write_summary(out_dir, run_summary)
 
     last_saved = start_iteration if resume else None
+    stop = _StopRequest()
+    restore_signal_handlers = stop.install()
     try:
         if state is None:
             log.note("initialising envs and networks ...")
@@ -262,10 +291,15 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
                 log.note(f"time limit of {cfg.time_limit_min} min reached at iteration "
                          f"{iteration}; saving and stopping")
                 summary["stopped_by_time_limit"] = True
-            if due or iteration >= cfg.iterations or out_of_time:
+            if stop.signum is not None:
+                summary["stopped_by_signal"] = signal.Signals(stop.signum).name
+                log.note(f"{summary['stopped_by_signal']} at iteration {iteration}; saving and "
+                         f"stopping (continue with resume={out_dir})")
+            ending = out_of_time or stop.signum is not None
+            if due or iteration >= cfg.iterations or ending:
                 ckpt.save(ckpt_dir, iteration, host(state), meta)
                 last_saved = iteration
-            if out_of_time:
+            if ending:
                 break
             if _crossed(cfg.export_every, iteration, k) and iteration < cfg.iterations:
                 # A run cut short (a lost GPU lease) still leaves a policy and its figures.
@@ -277,9 +311,11 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
         log.note(f"error: {err}; {where}")
         log.close()
         raise
+    finally:
+        restore_signal_handlers()
     log.close()
     write_outputs(summary)
-    if cfg.evaluate:
+    if cfg.evaluate and "stopped_by_signal" not in summary:
         _evaluate(cfg, out_dir)
     return summary
 
@@ -407,6 +443,11 @@ def main(argv: list[str] | None = None) -> int:
             summary = train(resolved, out_dir, resume=resume, raw_cfg=raw)
             print(f"done: {out_dir} ({summary.get('wall_s')} s, "
                   f"{summary.get('steady_env_steps_per_s')} env steps/s)", flush=True)
+            if "stopped_by_signal" in summary:  # the later runs of a sweep do not start
+                print(f"stopped by {summary['stopped_by_signal']} at iteration "
+                      f"{summary['iterations']}; continue with resume={out_dir}",
+                      file=sys.stderr, flush=True)
+                return 128 + signal.Signals[summary["stopped_by_signal"]].value
     except (ConfigError, ckpt.CheckpointError) as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE

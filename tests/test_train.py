@@ -101,6 +101,42 @@ def test_export_every_leaves_a_policy_when_a_run_is_cut_short(tmp_path, monkeypa
     assert not any(name.startswith(".") for name in os.listdir(out))  # no temporary left
 
 
+def test_sigterm_saves_at_the_chunk_end_and_resumes_as_uninterrupted(smoke_run, tmp_path,
+                                                                        monkeypatch, capsys):
+    import signal
+
+    from catwalk_jax import runlog
+
+    real_log = runlog.RunLogger.log
+    signals = {2: [signal.SIGTERM]}  # iteration -> signals sent while it is logged
+
+    def log_and_signal(self, iteration, env_steps, metrics):
+        real_log(self, iteration, env_steps, metrics)
+        for signum in signals.get(iteration, []):
+            os.kill(os.getpid(), signum)
+
+    monkeypatch.setattr(runlog.RunLogger, "log", log_and_signal)
+    before = signal.getsignal(signal.SIGTERM)
+    out = str(tmp_path / "preempted")
+    assert train.main(SMOKE + [f"out_dir={out}", "iterations=4"]) == 128 + signal.SIGTERM
+    assert signal.getsignal(signal.SIGTERM) is before
+    assert f"resume={out}" in capsys.readouterr().err
+    summary = json.load(open(os.path.join(out, "summary.json")))
+    assert summary["stopped_by_signal"] == "SIGTERM" and summary["iterations"] == 2
+    assert "in_progress" not in summary and os.path.exists(os.path.join(out, "policy.npz"))
+    signals.clear()
+    assert train.main([f"resume={out}", "iterations=4"]) == 0
+    (step_a, resumed), (step_b, straight) = _final_params(out), _final_params(smoke_run)
+    assert step_a == step_b == 4
+    for a, b in zip(resumed, straight):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+    signals[1] = [signal.SIGINT, signal.SIGINT]  # a second Ctrl-C does not wait for the chunk
+    with pytest.raises(KeyboardInterrupt):
+        train.main(SMOKE + [f"out_dir={tmp_path / 'aborted'}", "iterations=4"])
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
 def test_init_from_carries_the_learner_into_fresh_envs(smoke_run, tmp_path):
     from catwalk_jax import warm_start
 
