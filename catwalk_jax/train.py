@@ -70,7 +70,12 @@ class _StopRequest:
         if threading.current_thread() is not threading.main_thread():
             return lambda: None
         previous = {s: signal.signal(s, self.handle) for s in (signal.SIGINT, signal.SIGTERM)}
-        return lambda: [signal.signal(s, h) for s, h in previous.items()]
+
+        def restore() -> None:
+            for signum, handler in previous.items():
+                signal.signal(signum, handler)
+
+        return restore
 
 
 @dataclass

@@ -136,6 +136,12 @@ def test_sigterm_saves_at_the_chunk_end_and_resumes_as_uninterrupted(smoke_run, 
         train.main(SMOKE + [f"out_dir={tmp_path / 'aborted'}", "iterations=4"])
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
+    signals[1] = [signal.SIGTERM]  # a sweep stops with its first run: the second never starts
+    root = tmp_path / "sweep"
+    assert train.main(["-m", "experiment=smoke", "seed=0,1", "iterations=2",
+                       f"out_dir={root}"]) == 128 + signal.SIGTERM
+    assert (root / "0" / "policy.npz").exists() and not (root / "1").exists()
+
 
 def test_init_from_carries_the_learner_into_fresh_envs(smoke_run, tmp_path):
     from catwalk_jax import warm_start
