@@ -28,6 +28,7 @@ def learner_part(state: ppo.TrainState) -> ppo.TrainState:
 
 
 def save(run_dir: str, iteration: int, host_state: ppo.TrainState, meta: dict) -> None:
+    """Save `learner_part(host_state)`; a state already stripped is saved as it is."""
     ckpt.save(os.path.join(run_dir, LEARNER_DIR), iteration, learner_part(host_state), meta)
 
 
