@@ -241,7 +241,7 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
     def write_outputs(run_summary: dict) -> None:
         """policy.npz, learner/ and summary.json of the state at `iteration`."""
         _export(trainer, state, out_dir)
-        # Strip the envs before the device-to-host copy: at 8,192 envs they are 97 % of it.
+        # Strip the envs before the device-to-host copy: 97 % of it (blind_rough, 8,192 envs).
         warm_start.save(out_dir, iteration, host(warm_start.learner_part(state)), meta)
         _write_summary(out_dir, run_summary)
 
