@@ -5,9 +5,11 @@ num_devices: 0
 iterations: 100000
 chunk_iterations: 25
 checkpoint_every: 0
-time_limit_min: 12.0
+export_every: 100
+time_limit_min: 25.1
 out_dir: /tmp/campaign/runs/blind_rough
 resume: ''
+init_from: ''
 progress: false
 tensorboard: false
 evaluate: false

@@ -5,9 +5,11 @@ num_devices: 0
 iterations: 100000
 chunk_iterations: 25
 checkpoint_every: 0
-time_limit_min: 8.0
+export_every: 100
+time_limit_min: 25.8
 out_dir: /tmp/campaign/runs/isaaclab_like
 resume: ''
+init_from: ''
 progress: false
 tensorboard: false
 evaluate: false
@@ -16,6 +18,7 @@ eval_seconds: 10.0
 eval_shipped: true
 env:
   control_dt: 0.02
+  physics_dt: null
   episode_length_s: 20.0
   action_scale: 0.25
   action_clip: 10.0
@@ -34,6 +37,8 @@ env:
     resample_s: 10.0
     standing_share: 0.1
     min_lin_vel: 0.2
+    heading_command: true
+    heading_stiffness: 0.5
   noise:
     level: 1.0
     lin_vel: 0.1
@@ -133,7 +138,7 @@ terrain:
   obstacle_size: null
   obstacle_density: null
 ppo:
-  num_envs: 4096
+  num_envs: 8192
   unroll_length: 24
   num_minibatches: 4
   num_epochs: 5
