@@ -26,7 +26,11 @@
 # on the calling machine as `date +%s` + budget_left_s when the call is made, so the start-up
 # minutes are already off it), else DEADLINE_S (default 1300) after the start. INIT_FROM: a
 # run folder (one an earlier lease's collect brought back, carried in) whose learner/ the run
-# starts from, so that training goes on across leases. The two flat policies are not
+# starts from, or a policy file; by default the shipped catwalk_jax/policies/isaaclab_like.npz
+# (its learner/ was lost with the session's machine), so that training goes on across leases;
+# `none` trains from scratch. From a file the critic starts untrained: WARMUP_ITERS (default
+# 50) train steps update it alone, and the action std starts at INIT_STD (default 0.5) where
+# the file carries none. The two flat policies are not
 # retrained: their shipped runs converged (benchmarks/convergence.py), so the GPU goes to the
 # one that did not.
 # PLAN pair (2026-12-15, second lease): isaaclab_like and blind_rough (8,192 envs each, heading
@@ -51,7 +55,8 @@ if [ "${1:-}" = start ]; then
   git status --short > $C/git_status.txt 2>/dev/null || true
   setsid nohup env ROUGH_MIN=${ROUGH_MIN:-14} VISION_MIN=${VISION_MIN:-13} \
     BENCH_S=${BENCH_S:-} VBENCH_S=${VBENCH_S:-} DEADLINE_S=${DEADLINE_S:-1300} \
-    LEASE_END=${LEASE_END:-} INIT_FROM=${INIT_FROM:+$(realpath "$INIT_FROM")} \
+    LEASE_END=${LEASE_END:-} WARMUP_ITERS=${WARMUP_ITERS:-} INIT_STD=${INIT_STD:-} \
+    INIT_FROM=$([ "${INIT_FROM:-none}" = none ] && echo "${INIT_FROM:-}" || realpath "$INIT_FROM") \
     bash $C/src/benchmarks/gpu_campaign.sh run $PLAN > $C/driver.log 2>&1 < /dev/null &
   sleep 2; echo "campaign $PLAN started (pid $!)"; exit 0
 fi
@@ -111,7 +116,12 @@ elif [ $PLAN = finish ] || [ $PLAN = pair ]; then
   note "deadline $deadline: $minutes min of training (plan $PLAN)"
   if ! awk -v m=$minutes 'BEGIN { exit !(m >= 3) }'; then :
   elif [ $PLAN = finish ]; then
-    train isaaclab_like $minutes 0.85 ppo.num_envs=8192 ${INIT_FROM:+init_from=$INIT_FROM}
+    init=${INIT_FROM:-$C/src/catwalk_jax/policies/isaaclab_like.npz}
+    from_file=()
+    [ -f "$init" ] && from_file=(ppo.critic_warmup_iterations=${WARMUP_ITERS:-50}
+                                 ppo.init_std=${INIT_STD:-0.5})
+    if [ "$init" = none ]; then train isaaclab_like $minutes 0.85 ppo.num_envs=8192
+    else train isaaclab_like $minutes 0.85 ppo.num_envs=8192 init_from=$init "${from_file[@]}"; fi
   else
     train isaaclab_like $minutes 0.42 ppo.num_envs=8192 &
     first=$!

@@ -52,7 +52,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=200, help="physics steps per call")
     parser.add_argument("--cell", type=float, default=0.05, help="heightfield cell size (m)")
     args = parser.parse_args()
-    print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), jax {jax.__version__}")
+    device = jax.devices()[0].device_kind
+    print(f"device: {device} ({jax.default_backend()}), jax {jax.__version__}")
     for batch in args.batch_sizes:
         r = bench(batch, args.steps, args.cell)
         print(f"batch {r['batch']:>6}: compile {r['compile_s']:6.1f} s | "

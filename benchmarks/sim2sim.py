@@ -36,7 +36,8 @@ def _row(name: str, command: str, result: dict) -> str:
                      f"{r['scalars']['speed_mean']:.2f} / {r['scalars']['stride_length']:.2f} / "
                      f"{gait}")
     gap = result.get("trajectory_gap", {})
-    cells.append(f"{gap.get('gap_1s_m', float('nan')):.3f} / {gap.get('gap_end_m', float('nan')):.2f}")
+    nan = float("nan")
+    cells.append(f"{gap.get('gap_1s_m', nan):.3f} / {gap.get('gap_end_m', nan):.2f}")
     return "| " + " | ".join(cells) + " |"
 
 

@@ -56,7 +56,7 @@ class TrainConfig:
     time_limit_min: float = 0.0  # stop cleanly (checkpoint, export) after this long; 0: none
     out_dir: str = ""  # default: runs/<experiment>-<timestamp>
     resume: str = ""  # a run folder to continue from its last checkpoint
-    init_from: str = ""  # a run folder whose learner/ (policy, optimiser) a new run starts from
+    init_from: str = ""  # a run folder whose learner/ a new run starts from, or a policy .npz
     progress: bool = True  # console progress bar
     tensorboard: bool = True
     evaluate: bool = False  # gait evaluation of the final policy (see evaluate.py)

@@ -28,7 +28,8 @@ actor (a missing field means "mlp"):
 
 * "mlp": `layer{i}_w`/`layer{i}_b` the dense layers (x @ w + b, activation between layers,
   none after the last). Inference: a = MLP((obs - obs_mean) / (obs_std + obs_eps)), the
-  Gaussian mean.
+  Gaussian mean. `action_log_std` [A], where present, is training's exploration noise (read
+  only by a warm start, `train init_from=policy.npz`).
 * "vision_gru" (`"recurrent": true`; networks_vision.VisionActor without its estimator): the
   header adds `vision` (conv_channels, conv_kernels, conv_strides, encoder_hidden_sizes,
   latent_size, gru_size, head_hidden_sizes, depth_range), `gru_size`, `use_depth`,

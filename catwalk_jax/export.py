@@ -158,6 +158,9 @@ def _mlp_file(actor_params, ppo_cfg) -> tuple[dict, dict[str, np.ndarray]]:
     arrays = {}
     for i, (w, b) in enumerate(layers):
         arrays[f"layer{i}_w"], arrays[f"layer{i}_b"] = w.astype(np.float32), b.astype(np.float32)
+    log_std = actor_params.get("params", actor_params).get("log_std")
+    if log_std is not None:  # acting never reads it; a warm start (warm_start.py) does
+        arrays["action_log_std"] = np.asarray(log_std, np.float32)
     return meta, arrays
 
 

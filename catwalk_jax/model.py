@@ -61,7 +61,8 @@ class HFieldSpec:
 
     def __post_init__(self):
         if self.nrow < 2 or self.ncol < 2:
-            raise ValueError(f"heightfield needs at least 2x2 vertices, got {self.nrow}x{self.ncol}")
+            raise ValueError(f"heightfield needs at least 2x2 vertices, got "
+                             f"{self.nrow}x{self.ncol}")
         if self.cell_size <= 0 or self.z_range <= 0:
             raise ValueError(
                 f"cell_size and z_range must be > 0, got {self.cell_size} and {self.z_range}"
@@ -70,7 +71,8 @@ class HFieldSpec:
     @classmethod
     def centered(cls, nrow: int, ncol: int, cell_size: float, **kwargs) -> "HFieldSpec":
         """A heightfield centred on the world origin."""
-        return cls(nrow=nrow, ncol=ncol, cell_size=cell_size, origin_x=-0.5 * (ncol - 1) * cell_size,
+        return cls(nrow=nrow, ncol=ncol, cell_size=cell_size,
+                   origin_x=-0.5 * (ncol - 1) * cell_size,
                    origin_y=-0.5 * (nrow - 1) * cell_size, **kwargs)
 
     @property
@@ -112,7 +114,8 @@ def build_mj_model(hfield: HFieldSpec, friction: float = 1.0) -> mujoco.MjModel:
         friction=[friction, 0.005, 0.0001],
         rgba=[0.55, 0.6, 0.55, 1.0],
     )
-    spec.worldbody.add_light(pos=[0, 0, 6], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+    spec.worldbody.add_light(pos=[0, 0, 6], dir=[0, 0, -1],
+                             type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
     mj_model = spec.compile()
     set_heights_mj(mj_model, hfield, np.full((hfield.nrow, hfield.ncol), 0.0))
     return mj_model

@@ -14,9 +14,9 @@ of the variance rather than the sum of squares so float32 stays accurate after 1
     mean  = mean_a + w * delta
     var   = (1 - w) * var_a + w * var_b + w * (1 - w) * delta**2
 
-The batch's moments are computed two-pass around the current mean, so no large sums cancel. The state is
-a pytree stored in the learner's `TrainState`, and the policy applies it, so an exported policy
-carries its own normalization.
+The batch's moments are computed two-pass around the current mean, so no large sums cancel.
+The state is a pytree stored in the learner's `TrainState`, and the policy applies it, so an
+exported policy carries its own normalization.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from catwalk_jax.types import Observation
 DEFAULT_EPS = 1e-2
 # int32 counts saturate here (about 2.1e9 samples); past it a batch is weighted as if the count
 # stayed at this value, i.e. the statistics keep averaging with a tiny constant rate.
-_MAX_COUNT = 2**31 - 1
+MAX_COUNT = 2**31 - 1
 
 
 @struct.dataclass
@@ -119,7 +119,7 @@ def update_stats(
     delta = mean(shifted)
     var_b = mean(jnp.square(shifted - delta))
 
-    n_a = jnp.minimum(stats.count, _MAX_COUNT - n_b)
+    n_a = jnp.minimum(stats.count, MAX_COUNT - n_b)
     w = n_b / (n_a.astype(jnp.float32) + n_b)
     merged = RunningStats(
         mean=stats.mean + w * delta,
@@ -129,7 +129,7 @@ def update_stats(
     )
     if until_count is None:
         return merged
-    frozen = stats.count >= min(until_count, _MAX_COUNT)
+    frozen = stats.count >= min(until_count, MAX_COUNT)
     return jax.tree.map(lambda old, new: jnp.where(frozen, old, new), stats, merged)
 
 

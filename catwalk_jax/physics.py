@@ -28,7 +28,8 @@ def home_data(mj_model, mjx_model: mjx.Model, z_offset: float = 0.0) -> mjx.Data
 
 
 def make_pd_hold(mjx_model: mjx.Model, num_steps: int, kp: float = 30.0, kd: float = 0.5):
-    """Returns `hold(data) -> (data, (trunk_z [S], trunk_xy [S, 2]))`: a PD hold of the default pose."""
+    """Returns `hold(data) -> (data, (trunk_z [S], trunk_xy [S, 2]))`: a PD hold of the default
+    pose."""
     ids_qpos = np.arange(7, 19)
     ids_qvel = np.arange(6, 18)
     target = jnp.asarray(go1.DEFAULT_POSE)

@@ -95,7 +95,8 @@ class TrainState:
     episode_length: jax.Array  # [B] int32 steps of each env's episode so far
     key: jax.Array
     iteration: jax.Array  # [] int32 train steps done
-    env_steps: jax.Array  # [] int32 env steps done (wraps past 2^31)
+    env_steps: jax.Array  # [] int32 env steps done, saturating at 2^31 - 1 (train.py counts
+    # exactly on the host, iteration x batch; the field stays for checkpoints that hold it)
     hyper: PPOHyper
 
 
@@ -229,7 +230,7 @@ def make_train_step(
         )  # fmt: skip
         return state, (transition, stats)
 
-    def minibatch_step(normalizer, hyper, carry, minibatch):
+    def minibatch_step(normalizer, hyper, actor_frozen, carry, minibatch):
         params, opt_state = carry
         batch, advantages, returns = minibatch
         grad_fn = jax.value_and_grad(losses.ppo_loss, has_aux=True)
@@ -248,8 +249,13 @@ def make_train_step(
             lr = losses.adaptive_lr(lr, metrics["kl"], hyper)
         else:
             lr = jnp.broadcast_to(hyper.learning_rate, lr.shape)
+        if actor_frozen is not None:  # critic warm-up: no actor step, no KL to adapt to
+            lr = jnp.where(actor_frozen, opt_state.hyperparams["learning_rate"], lr)
         opt_state = _with_lr(opt_state, lr)
         updates, opt_state = optimizer.update(grads, opt_state, params)
+        if actor_frozen is not None:
+            updates = updates.replace(actor=jax.tree.map(
+                lambda u: jnp.where(actor_frozen, jnp.zeros_like(u), u), updates.actor))
         params = optax.apply_updates(params, updates)
         return (params, opt_state), {**metrics, "grad_norm": grad_norm, "learning_rate": lr}
 
@@ -286,6 +292,12 @@ def make_train_step(
             lambda x: x.reshape((batch_size,) + x.shape[2:]), (traj, advantages, returns)
         )
 
+        actor_frozen = (state.iteration < config.critic_warmup_iterations
+                        if config.critic_warmup_iterations else None)  # fmt: skip
+
+        def sgd_step(carry, minibatch):
+            return minibatch_step(state.normalizer, hyper, actor_frozen, carry, minibatch)
+
         # SGD EPOCHS: a fresh permutation per epoch, scanned minibatches inside. Data parallel:
         # each device permutes its own samples (its own key), so a global minibatch is 1/M of
         # every device's samples, not a slice of one global permutation as on one device.
@@ -297,9 +309,7 @@ def make_train_step(
                 perm = jax.random.permutation(key_perm, batch_size)
                 shuffled = jax.tree.map(lambda x: jnp.take(x, perm, axis=0), flat)
             shuffled = jax.tree.map(lambda x: x.reshape((num_mb, mb_size) + x.shape[1:]), shuffled)
-            return jax.lax.scan(
-                lambda c, mb: minibatch_step(state.normalizer, hyper, c, mb), carry, shuffled
-            )
+            return jax.lax.scan(sgd_step, carry, shuffled)
 
         def sequence_epoch(carry, key_perm):
             # Recurrent: minibatches of whole env sequences [T, B / M], env indices permuted.
@@ -314,9 +324,7 @@ def make_train_step(
                     x.reshape((x.shape[0], num_mb, num_local // num_mb) + x.shape[2:]), 1, 0),
                 data,
             )  # [M, T, B / M, ...]
-            return jax.lax.scan(
-                lambda c, mb: minibatch_step(state.normalizer, hyper, c, mb), carry, data
-            )
+            return jax.lax.scan(sgd_step, carry, data)
 
         (params, opt_state), sgd_metrics = jax.lax.scan(
             sequence_epoch if recurrent else epoch, (state.params, state.opt_state),
@@ -345,7 +353,9 @@ def make_train_step(
 
         new_state = rolled.replace(
             params=params, opt_state=opt_state, normalizer=normalizer, key=key,
-            iteration=state.iteration + 1, env_steps=state.env_steps + config.batch_size,
+            iteration=state.iteration + 1,
+            env_steps=state.env_steps + jnp.minimum(config.batch_size,
+                                                    norm.MAX_COUNT - state.env_steps),
         )  # fmt: skip
         return new_state, metrics
 

@@ -52,6 +52,10 @@ class PPOConfig:
     """Permute the samples each epoch. False keeps time-major order, so with unroll_length
     divisible by num_minibatches minibatch m is time steps [m T/M, (m+1) T/M) of every env:
     the same minibatches on any device count (used by the data-parallel equality test)."""
+    critic_warmup_iterations: int = 0
+    """Train steps, counted from a run's start, that update only the critic: the actor's
+    parameters and the learning rate hold still (the actor's Adam moments do accumulate). For
+    a warm start from a policy file (`init_from=P.npz`), whose critic starts untrained."""
     vision: nets_vision.VisionNetConfig | None = None
     """The recurrent CNN + GRU actor with an estimator (networks_vision.py); None: the MLP
     actor. Its minibatches are whole env sequences, so num_envs % num_minibatches == 0."""
@@ -90,6 +94,9 @@ class PPOConfig:
                 raise ValueError(f"recurrent minibatches are env sequences: num_envs="
                                  f"{self.num_envs} is not divisible by num_minibatches="
                                  f"{self.num_minibatches}")
+        warmup = self.critic_warmup_iterations
+        if not isinstance(warmup, int) or isinstance(warmup, bool) or warmup < 0:
+            raise ValueError(f"critic_warmup_iterations={warmup!r} must be an int >= 0")
         for name in ("init_std", "normalizer_eps", "normalizer_until"):
             value = getattr(self, name)
             if not (value is None and name == "normalizer_until") and not value > 0:

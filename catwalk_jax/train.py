@@ -1,10 +1,12 @@
-"""Train a Go1 policy: `python -m catwalk_jax.train experiment=NAME key=value ...`.
+r"""Train a Go1 policy: `python -m catwalk_jax.train experiment=NAME key=value ...`.
 
     python -m catwalk_jax.train experiment=blind_rough ppo.num_envs=4096 iterations=1500
     python -m catwalk_jax.train -m seed=0,1,2 hyper.learning_rate=1e-3,3e-4   # 6 runs
     python -m catwalk_jax.train experiment=smoke num_seeds=4                  # 4 vmapped seeds
     python -m catwalk_jax.train resume=runs/blind_rough-20261214-101500 iterations=3000
     python -m catwalk_jax.train experiment=blind_rough init_from=runs/cut-short  # warm start
+    python -m catwalk_jax.train experiment=blind_rough init_from=P.npz \
+        ppo.critic_warmup_iterations=50        # from a policy file: its actor, a new critic
 
 Each run writes one folder: config.yaml (resolved), metrics.jsonl, tensorboard/, checkpoints/
 (orbax, every `checkpoint_every` iterations and at the end), policy.npz (the exported actor
@@ -207,7 +209,10 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
     start_iteration = 0
     learned = None
     if cfg.init_from and not resume:  # before the new folder: a misfit leaves nothing behind
-        learned = warm_start.restore(cfg.init_from, jax.eval_shape(trainer.init, key))
+        abstract = jax.eval_shape(trainer.init, key)
+        learned = (warm_start.read_policy_file(cfg.init_from, abstract, resolved)
+                   if warm_start.is_policy_file(cfg.init_from)
+                   else warm_start.restore(cfg.init_from, abstract))  # fmt: skip
     if resume:
         abstract = jax.eval_shape(trainer.init, key)
         start_iteration, state = ckpt.restore(ckpt_dir, abstract)
@@ -254,9 +259,17 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
             init = trainer.init if mesh is None else parallel.make_sharded_init(
                 trainer.init, mesh, env_axis)
             state = init(key)
-            if learned is not None:
+            if isinstance(learned, warm_start.PolicyStart):
+                log.note(f"warm start: the actor and observation statistics of "
+                         f"{cfg.init_from}; a fresh critic, critic warm-up "
+                         f"{resolved.ppo.critic_warmup_iterations} iterations")
+                for line in learned.notes:
+                    log.note(f"warm start: {line}")
+                state = warm_start.merge_policy_file(state, learned)
+            elif learned is not None:
                 log.note(f"warm start: the learner of {cfg.init_from}")
                 state = warm_start.merge(state, learned)
+            if learned is not None:
                 state = (jax.device_put(state) if mesh is None
                          else parallel.shard_train_state(state, mesh, env_axis))
         iteration = start_iteration
@@ -419,8 +432,10 @@ def _plan(overrides: list[str]) -> tuple[config_lib.Resolved, Any, str, bool]:
     resolved = config_lib.resolve(raw)
     _mesh(resolved.train.num_devices, resolved.ppo.num_envs)  # enough devices, divisible envs
     init_from = resolved.train.init_from
-    if init_from and not resume_dir and not warm_start.has_learner(init_from):
-        raise ConfigError(f"init_from={init_from!r}: no learner checkpoint in "
+    if (init_from and not resume_dir and not warm_start.is_policy_file(init_from)
+            and not warm_start.has_learner(init_from)):
+        raise ConfigError(f"init_from={init_from!r}: neither a policy file nor a run folder "
+                          f"with a learner checkpoint in "
                           f"{os.path.join(init_from, warm_start.LEARNER_DIR)} (a run saves one "
                           f"at its end and every export_every iterations)")
     out_dir = resolved.train.out_dir or _default_out_dir(resolved.train.experiment)
@@ -454,7 +469,7 @@ def main(argv: list[str] | None = None) -> int:
                       f"{summary['iterations']}; continue with resume={out_dir}",
                       file=sys.stderr, flush=True)
                 return 128 + signal.Signals[summary["stopped_by_signal"]].value
-    except (ConfigError, ckpt.CheckpointError) as err:
+    except (ConfigError, ckpt.CheckpointError, warm_start.WarmStartError) as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
     except NonFiniteError as err:

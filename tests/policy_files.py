@@ -1,8 +1,46 @@
-"""Test helper: copies of a policy file with its header or arrays changed (bad-input tests)."""
+"""Test helpers: policy files of random actors, and copies of a policy file with its header
+or arrays changed (bad-input tests)."""
 
 import json
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+
+from catwalk_jax import env as env_lib
+from catwalk_jax import export, ppo
+from catwalk_jax import networks as nets
+from catwalk_jax import normalization as norm
+from catwalk_jax.types import Observation
+
+OBS, CRITIC, ACT = 48, 235, 12
+
+
+def actor_and_stats(ppo_cfg: ppo.PPOConfig, seed: int = 0, perturb: float = 0.1):
+    """Actor params perturbed away from the near-zero init, and nontrivial normalizer stats."""
+    actor = nets.make_mlp_actor(ACT, ppo_cfg.actor_hidden_sizes, ppo_cfg.activation,
+                                std_mode=ppo_cfg.std_mode)  # fmt: skip
+    key_init, key_noise, key_mean, key_var = jax.random.split(jax.random.key(seed), 4)
+    obs = Observation(jnp.zeros(OBS), jnp.zeros(CRITIC), jnp.zeros((0,)))
+    params = actor.init(key_init, obs)
+    leaves, tree = jax.tree.flatten(params)
+    keys = jax.random.split(key_noise, len(leaves))
+    leaves = [x + perturb * jax.random.normal(k, x.shape) for x, k in zip(leaves, keys)]
+    params = jax.tree.unflatten(tree, leaves)
+    stats = norm.RunningStats(
+        mean=2.0 * jax.random.normal(key_mean, (OBS,)),
+        var=jax.random.uniform(key_var, (OBS,), minval=0.01, maxval=9.0).at[5].set(0.0),
+        count=jnp.asarray(1000, jnp.int32),
+    )  # a zero-variance feature too: sigma + eps keeps it finite
+    return params, stats
+
+
+def export_random(tmp_path, ppo_cfg, env_cfg=None, name="policy.npz", extra=None, perturb=0.1):
+    params, stats = actor_and_stats(ppo_cfg, perturb=perturb)
+    path = str(tmp_path / name)
+    meta = export.export_policy(path, params, stats, env_cfg or env_lib.EnvConfig(), ppo_cfg,
+                                extra)  # fmt: skip
+    return path, meta, params, stats
 
 
 def rewrite_policy(src, dst, meta_change=None, drop=(), arrays_change=None) -> str:

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("convergence", ROOT / "benchmarks" / "convergence.py")
+_spec = importlib.util.spec_from_file_location("convergence",
+                                               ROOT / "benchmarks" / "convergence.py")
 convergence = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(convergence)
 

@@ -19,38 +19,10 @@ from catwalk_jax import networks as nets
 from catwalk_jax import normalization as norm
 from catwalk_jax import terrain as terrain_lib
 from catwalk_jax.types import Observation
-from policy_files import rewrite_policy
+from policy_files import ACT, CRITIC, OBS, actor_and_stats, export_random, rewrite_policy
 
-OBS, CRITIC, ACT = 48, 235, 12
 SMALL_FLAT = ["terrain.tile_size=2.0", "terrain.platform_size=1.0", "terrain.cell_size=0.1",
               "terrain.border=2.0", "terrain.num_levels=1", "terrain.num_cols=1"]  # fmt: skip
-
-
-def _actor_and_stats(ppo_cfg: ppo.PPOConfig, seed: int = 0, perturb: float = 0.1):
-    """Actor params perturbed away from the near-zero init, and nontrivial normalizer stats."""
-    actor = nets.make_mlp_actor(ACT, ppo_cfg.actor_hidden_sizes, ppo_cfg.activation,
-                                std_mode=ppo_cfg.std_mode)  # fmt: skip
-    key_init, key_noise, key_mean, key_var = jax.random.split(jax.random.key(seed), 4)
-    obs = Observation(jnp.zeros(OBS), jnp.zeros(CRITIC), jnp.zeros((0,)))
-    params = actor.init(key_init, obs)
-    leaves, tree = jax.tree.flatten(params)
-    keys = jax.random.split(key_noise, len(leaves))
-    leaves = [x + perturb * jax.random.normal(k, x.shape) for x, k in zip(leaves, keys)]
-    params = jax.tree.unflatten(tree, leaves)
-    stats = norm.RunningStats(
-        mean=2.0 * jax.random.normal(key_mean, (OBS,)),
-        var=jax.random.uniform(key_var, (OBS,), minval=0.01, maxval=9.0).at[5].set(0.0),
-        count=jnp.asarray(1000, jnp.int32),
-    )  # a zero-variance feature too: sigma + eps keeps it finite
-    return params, stats
-
-
-def _export(tmp_path, ppo_cfg, env_cfg=None, name="policy.npz", extra=None, perturb=0.1):
-    params, stats = _actor_and_stats(ppo_cfg, perturb=perturb)
-    path = str(tmp_path / name)
-    meta = export.export_policy(path, params, stats, env_cfg or env_lib.EnvConfig(), ppo_cfg,
-                                extra)  # fmt: skip
-    return path, meta, params, stats
 
 
 @pytest.mark.parametrize(
@@ -61,7 +33,7 @@ def _export(tmp_path, ppo_cfg, env_cfg=None, name="policy.npz", extra=None, pert
 def test_numpy_inference_matches_jax_actor(tmp_path, activation, std_mode, normalize):
     ppo_cfg = ppo.PPOConfig(actor_hidden_sizes=(64, 32), activation=activation,
                             std_mode=std_mode, normalize_policy_obs=normalize)  # fmt: skip
-    path, _, params, stats = _export(tmp_path, ppo_cfg)
+    path, _, params, stats = export_random(tmp_path, ppo_cfg)
     policy = deploy.Policy.load(path)
     policy_fn = ppo.make_policy(ppo_cfg, nets.EnvSizes(OBS, CRITIC, ACT))
     normalizer = norm.ObsNormalizer(policy=stats, critic=norm.init_stats(CRITIC))
@@ -105,7 +77,7 @@ def test_metadata_roundtrips_every_field(tmp_path):
     env_cfg = env_lib.EnvConfig(action_scale=0.3, kp=25.0, kd=0.6)
     ppo_cfg = ppo.PPOConfig(actor_hidden_sizes=(16, 8))
     extra = {"experiment": "unit", "iterations": 7, "terrain_preset": "flat"}
-    path, meta, params, stats = _export(tmp_path, ppo_cfg, env_cfg, extra=extra)
+    path, meta, params, stats = export_random(tmp_path, ppo_cfg, env_cfg, extra=extra)
     policy = deploy.Policy.load(path)
     assert policy.meta == json.loads(json.dumps(meta))  # every field, JSON-exact
     assert set(deploy.REQUIRED_META) <= set(policy.meta)
@@ -139,7 +111,7 @@ def test_metadata_roundtrips_every_field(tmp_path):
      ("missing", "cannot read")],
 )  # fmt: skip
 def test_bad_files_raise_policy_file_error(tmp_path, case, message):
-    src, *_ = _export(tmp_path, ppo.PPOConfig(actor_hidden_sizes=(8,)))
+    src, *_ = export_random(tmp_path, ppo.PPOConfig(actor_hidden_sizes=(8,)))
     dst = str(tmp_path / "bad.npz")
     if case == "version":
         rewrite_policy(src, dst, lambda m: m.update(version=2))
@@ -170,8 +142,8 @@ def test_bad_files_raise_policy_file_error(tmp_path, case, message):
 @pytest.fixture(scope="module")
 def policy_file(tmp_path_factory):
     """A freshly initialized actor: actions ~0.01, so the Go1 holds its default pose."""
-    path, *_ = _export(tmp_path_factory.mktemp("policy"), ppo.PPOConfig(actor_hidden_sizes=(32,)),
-                       perturb=0.0)  # fmt: skip
+    path, *_ = export_random(tmp_path_factory.mktemp("policy"),
+                             ppo.PPOConfig(actor_hidden_sizes=(32,)), perturb=0.0)
     return path
 
 
@@ -304,7 +276,7 @@ def test_export_from_train_state_picks_the_seed(tmp_path):
     from types import SimpleNamespace as NS
 
     ppo_cfg = ppo.PPOConfig(actor_hidden_sizes=(16,))
-    (p0, s0), (p1, s1) = (_actor_and_stats(ppo_cfg, seed=k) for k in (0, 1))
+    (p0, s0), (p1, s1) = (actor_and_stats(ppo_cfg, seed=k) for k in (0, 1))
     stack = lambda a, b: jax.tree.map(lambda x, y: jnp.stack([x, y]), a, b)  # noqa: E731
     state = NS(params=NS(actor=stack(p0, p1)), normalizer=NS(policy=stack(s0, s1)),
                iteration=jnp.array([5, 5]))  # fmt: skip

@@ -137,10 +137,20 @@ def test_probe_constant_reward_truncated_value_bootstraps():
     assert int(state.iteration) == 25 and int(state.env_steps) == 25 * TINY.batch_size
 
 
+def test_env_step_counter_saturates_instead_of_wrapping():
+    task = ct.constant_reward_task(1, terminate=True)
+    init, train_step = ppo.make_train_step(task.reset, task.step, TINY, task.action_size)
+    state = init(jax.random.PRNGKey(0)).replace(env_steps=jnp.asarray(2**31 - 100, jnp.int32))
+    state, _ = ppo.make_train_chunk(train_step, 2)(state)  # 2 x 128 steps would pass 2^31
+    assert int(state.env_steps) == 2**31 - 1 and int(state.iteration) == 2
+
+
 def test_probe_best_action_policy_mean_picks_it():
     task = ct.best_action_task(action_size=2)
     config = dataclasses.replace(TINY, actor_hidden_sizes=(32, 32), critic_hidden_sizes=(32, 32))
-    state, _ = _train(task, config, num_chunks=4)
+    # 200 iterations: after 100 the worst grid point still missed by 0.08-0.14 over seeds
+    # 0-3 (flax 0.12.8, optax 0.2.9), after 200 by 0.03-0.07, the mean error 0.01-0.02.
+    state, _ = _train(task, config, num_chunks=8)
     policy = jax.jit(ppo.make_policy(config, ppo.env_sizes(task.reset, 2)), static_argnums=4)
     grid = jnp.stack(jnp.meshgrid(*[jnp.linspace(-0.9, 0.9, 5)] * 2), -1).reshape(-1, 2)
     obs = jax.vmap(task.reset)(jax.random.split(jax.random.PRNGKey(1), 25)).obs

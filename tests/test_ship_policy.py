@@ -1,4 +1,5 @@
-"""benchmarks/ship_policy.py: a campaign run's policy lands with its provenance, nothing clobbered."""
+"""benchmarks/ship_policy.py: a campaign run's policy lands with its provenance, nothing
+clobbered."""
 
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ import pytest
 from catwalk_jax import deploy, train
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("ship_policy", ROOT / "benchmarks" / "ship_policy.py")
+_spec = importlib.util.spec_from_file_location("ship_policy",
+                                               ROOT / "benchmarks" / "ship_policy.py")
 ship_policy = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(ship_policy)
 

@@ -164,9 +164,32 @@ def test_init_from_carries_the_learner_into_fresh_envs(smoke_run, tmp_path):
     assert summary["init_from"] == smoke_run and summary["iterations"] == 1
 
 
+def test_init_from_a_policy_file_warms_the_critic_with_the_actor_held(smoke_run, tmp_path):
+    from catwalk_jax import deploy
+
+    src, out = os.path.join(smoke_run, "policy.npz"), str(tmp_path / "from_file")
+    assert train.main(SMOKE + [f"out_dir={out}", "iterations=2", f"init_from={src}",
+                               "ppo.critic_warmup_iterations=1"]) == 0
+    resolved = config_lib.resolve(config_lib.load_run_config(out))
+    abstract = jax.eval_shape(train.build(resolved).init, jax.random.PRNGKey(0))
+    states = [ckpt.restore(os.path.join(out, "checkpoints"), abstract, step=k)[1] for k in (1, 2)]
+    file = deploy.Policy.load(src)
+    with np.load(src) as archive:
+        log_std = archive["action_log_std"]
+    for k, state in enumerate(states):
+        actor = state.params.actor["params"]
+        same = [np.array_equal(actor["MLP_0"][f"Dense_{i}"]["kernel"], w)
+                for i, w in enumerate(file.weights)] + [np.array_equal(actor["log_std"], log_std)]
+        assert all(same) if k == 0 else not any(same)  # held in the warm-up, trained after it
+    lr = states[0].opt_state.hyperparams["learning_rate"]  # no KL in the warm-up: the rule waits
+    assert np.float32(lr) == np.float32(resolved.hyper.learning_rate)
+
+
 def test_init_from_a_misfit_is_refused_before_any_folder(smoke_run, tmp_path, capsys):
-    for bad, needle in [(str(tmp_path / "nope"), "no learner checkpoint"),
-                        (smoke_run, "does not match this config")]:
+    for bad, needle in [(str(tmp_path / "nope"), "neither a policy file nor a run folder"),
+                        (smoke_run, "does not match this config"),
+                        (os.path.join(smoke_run, "policy.npz"), "has shape (48, 32), this "
+                         "config's (48, 16)")]:
         out = tmp_path / "never"
         _expect_usage_error(["experiment=smoke", f"out_dir={out}", f"init_from={bad}",
                              "ppo.actor_hidden_sizes=[16,16]"], capsys, needle)

@@ -127,6 +127,37 @@ def test_numpy_and_jax_steps_match_the_flax_actor(tmp_path, net, camera, activat
     assert not np.allclose(policy.step(policy.initial_state(), obs, depth)[1], one, atol=1e-4)
 
 
+def test_a_vision_file_warm_starts_the_actor_and_leaves_the_estimator_fresh(tmp_path):
+    from types import SimpleNamespace
+
+    from catwalk_jax import warm_start
+
+    path = tmp_path / "policy.npz"
+    actor, params, stats, _ = _export_vision(path, TINY, CAMERA)
+    fresh_actor = actor.init(jax.random.key(9), Observation(jnp.zeros(48), jnp.zeros(235),
+                                                            jnp.zeros(CAMERA.shape)))
+    fresh = ppo.TrainState(
+        params=ppo.ActorCriticParams(fresh_actor, {}), opt_state=None,
+        normalizer=norm.init_obs_normalizer(48, 235), env_state=None, policy_carry=None,
+        episode_return=None, episode_length=None, key=None, iteration=None, env_steps=None,
+        hyper=None)  # fmt: skip
+    resolved = SimpleNamespace(ppo=ppo.PPOConfig(vision=TINY), env=env_lib.EnvConfig(depth=CAMERA),
+                               train=SimpleNamespace(num_seeds=1))  # fmt: skip
+    merged = warm_start.merge_policy_file(
+        fresh, warm_start.read_policy_file(str(path), fresh, resolved))
+    flat = jax.tree_util.tree_flatten_with_path
+    leaves = zip(flat(merged.params.actor)[0], flat(params)[0], flat(fresh_actor)[0])
+    for (name, got), (_, trained), (_, init) in leaves:
+        want = init if "estimator" in jax.tree_util.keystr(name) else trained
+        np.testing.assert_array_equal(got, want, err_msg=jax.tree_util.keystr(name))
+    assert any("estimator" in jax.tree_util.keystr(n) for n, _ in flat(params)[0])
+    np.testing.assert_allclose(merged.normalizer.policy.mean, stats.mean)
+    with pytest.raises(warm_start.WarmStartError, match="a vision_gru policy; this config "
+                                                        "trains the mlp actor"):
+        warm_start.read_policy_file(str(path), fresh, SimpleNamespace(
+            ppo=ppo.PPOConfig(), env=env_lib.EnvConfig(), train=resolved.train))
+
+
 def test_header_records_network_camera_and_no_estimator(tmp_path):
     path = tmp_path / "policy.npz"
     _, params, stats, meta = _export_vision(path, TINY, CAMERA)

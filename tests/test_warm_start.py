@@ -1,0 +1,145 @@
+"""Warm start from a policy file (`init_from=P.npz`): the file's actor and statistics go into a
+fresh train state, nothing else does, and a misfit is one clear error. No env, no MJX: the
+run end to end (with the critic warm-up) is in tests/test_train.py."""
+
+from types import SimpleNamespace
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from catwalk_jax import deploy, ppo, warm_start
+from catwalk_jax import env as env_lib
+from catwalk_jax import networks as nets
+from catwalk_jax import normalization as norm
+from catwalk_jax.types import Observation
+from policy_files import ACT, CRITIC, OBS, export_random, rewrite_policy
+
+
+def _fresh_state(ppo_cfg, num_seeds=1, seed=5):
+    """A train state with an untrained actor-critic and empty statistics, [S, ...] with seeds
+    (the parts of a TrainState that a warm start reads or writes)."""
+    networks = nets.make_actor_critic(nets.EnvSizes(OBS, CRITIC, ACT), ppo_cfg.actor_hidden_sizes,
+                                      ppo_cfg.critic_hidden_sizes, ppo_cfg.activation,
+                                      ppo_cfg.init_std, ppo_cfg.std_mode)  # fmt: skip
+    obs = Observation(jnp.zeros(OBS), jnp.zeros(CRITIC), jnp.zeros((0,)))
+    ka, kc = jax.random.split(jax.random.key(seed))
+    params = ppo.ActorCriticParams(networks.actor.init(ka, obs), networks.critic.init(kc, obs))
+    normalizer = norm.init_obs_normalizer(OBS, CRITIC)
+    if num_seeds > 1:
+        params, normalizer = jax.tree.map(
+            lambda x: jnp.broadcast_to(x, (num_seeds,) + x.shape), (params, normalizer))
+    return ppo.TrainState(params=params, opt_state=None, normalizer=normalizer, env_state=None,
+                          policy_carry=None, episode_return=None, episode_length=None, key=None,
+                          iteration=None, env_steps=None, hyper=None)  # fmt: skip
+
+
+def _resolved(ppo_cfg, num_seeds=1, env_cfg=None):
+    return SimpleNamespace(ppo=ppo_cfg, env=env_cfg or env_lib.EnvConfig(),
+                           train=SimpleNamespace(num_seeds=num_seeds))  # fmt: skip
+
+
+@pytest.mark.parametrize("std_mode,num_seeds", [("log", 1), ("state_dependent", 1), ("log", 3)])
+def test_merged_actor_acts_as_the_file_and_keeps_the_fresh_critic(tmp_path, std_mode, num_seeds):
+    ppo_cfg = ppo.PPOConfig(actor_hidden_sizes=(64, 32), critic_hidden_sizes=(16,),
+                            std_mode=std_mode)  # fmt: skip
+    path, _, params, stats = export_random(tmp_path, ppo_cfg, extra={"iterations": 7})
+    fresh = _fresh_state(ppo_cfg, num_seeds)
+    start = warm_start.read_policy_file(path, fresh, _resolved(ppo_cfg, num_seeds))
+    merged = warm_start.merge_policy_file(fresh, start)
+
+    policy_fn = ppo.make_policy(ppo_cfg, nets.EnvSizes(OBS, CRITIC, ACT))
+    rng = np.random.default_rng(0)
+    sigma = np.sqrt(np.asarray(stats.var)) + 1e-3  # as test_deploy: near what the stats expect
+    obs = (np.asarray(stats.mean) + 2.0 * sigma * rng.standard_normal((64, OBS))).astype(np.float32)
+    batch = Observation(jnp.asarray(obs), jnp.zeros((64, CRITIC)), jnp.zeros((64, 0)))
+    want = deploy.Policy.load(path).act(obs)
+    for s in range(num_seeds):
+        one = jax.tree.map(lambda x: x[s], merged) if num_seeds > 1 else merged
+        got = np.asarray(policy_fn(one.params, one.normalizer, batch, None, deterministic=True))
+        assert np.abs(got - want).max() < 1e-5 < np.abs(want).max()
+        np.testing.assert_allclose(one.normalizer.policy.var, stats.var, rtol=1e-5, atol=1e-7)
+    assert np.all(np.asarray(merged.normalizer.policy.count) == 7 * ppo_cfg.batch_size)
+    for a, b in zip(jax.tree.leaves((fresh.params.critic, fresh.normalizer.critic)),
+                    jax.tree.leaves((merged.params.critic, merged.normalizer.critic))):
+        np.testing.assert_array_equal(a, b)
+    inner, fresh_inner = merged.params.actor["params"], fresh.params.actor["params"]
+    if std_mode == "log":  # the training std comes with the file
+        np.testing.assert_allclose(inner["log_std"], np.broadcast_to(
+            params["params"]["log_std"], inner["log_std"].shape), rtol=1e-6)
+    else:  # a state-dependent head: the file keeps the mean's half, the std's half is fresh
+        head, fresh_head = inner["MLP_0"]["Dense_2"], fresh_inner["MLP_0"]["Dense_2"]
+        np.testing.assert_array_equal(head["kernel"][:, ACT:], fresh_head["kernel"][:, ACT:])
+        np.testing.assert_array_equal(head["bias"][ACT:], fresh_head["bias"][ACT:])
+
+
+def test_a_file_without_its_std_keeps_the_configs_initial_std(tmp_path):
+    ppo_cfg = ppo.PPOConfig(actor_hidden_sizes=(16,), init_std=0.4)
+    path, *_ = export_random(tmp_path, ppo_cfg)
+    old = rewrite_policy(path, tmp_path / "old.npz", drop=("action_log_std",))
+    fresh = _fresh_state(ppo_cfg)
+    merged = warm_start.merge_policy_file(
+        fresh, warm_start.read_policy_file(old, fresh, _resolved(ppo_cfg)))
+    np.testing.assert_allclose(np.exp(merged.params.actor["params"]["log_std"]), 0.4, rtol=1e-6)
+
+
+def test_misfits_are_one_line_errors(tmp_path):
+    ppo_cfg = ppo.PPOConfig(actor_hidden_sizes=(16,))
+    path, *_ = export_random(tmp_path, ppo_cfg)
+    junk = tmp_path / "junk.npz"
+    junk.write_text("not a policy")
+    cases = [
+        (path, ppo.PPOConfig(actor_hidden_sizes=(8,)), None,
+         "MLP_0/Dense_0/kernel has shape (48, 16), this config's (48, 8)"),
+        (path, ppo.PPOConfig(actor_hidden_sizes=(16, 16)), None, "lacks the actor's MLP_0/Dense_2"),
+        (path, ppo.PPOConfig(actor_hidden_sizes=()), None, "file's MLP_0/Dense_1/kernel is not in"),
+        (path, ppo.PPOConfig(actor_hidden_sizes=(16,), normalize_policy_obs=False), None,
+         "ppo.normalize_policy_obs=false"),
+        (path, ppo.PPOConfig(actor_hidden_sizes=(16,), normalizer_eps=1e-3), None,
+         "obs_eps=0.01, this config's ppo.normalizer_eps=0.001"),
+        (str(junk), ppo_cfg, None, "cannot read policy file"),
+    ]
+    for file, cfg, env_cfg, needle in cases:
+        with pytest.raises(warm_start.WarmStartError) as err:
+            warm_start.read_policy_file(file, _fresh_state(cfg), _resolved(cfg, env_cfg=env_cfg))
+        assert needle in str(err.value) and "\n" not in str(err.value), str(err.value)
+
+
+def test_other_actuation_settings_are_noted_not_refused(tmp_path):
+    ppo_cfg = ppo.PPOConfig(actor_hidden_sizes=(16,))
+    path, *_ = export_random(tmp_path, ppo_cfg, env_cfg=env_lib.EnvConfig(kp=20.0))
+    start = warm_start.read_policy_file(path, _fresh_state(ppo_cfg), _resolved(ppo_cfg))
+    assert start.notes == ("kp is 20 in the file, 30 here",)
+
+
+def test_the_check_scores_falls_and_tracking_per_half(tmp_path):
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    spec = importlib.util.spec_from_file_location("warm_start_check",
+                                                  root / "benchmarks" / "warm_start_check.py")
+    check = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(check)
+    config = {"env": {"control_dt": 0.02,
+                      "reward_weights": {"tracking_lin_vel": 2.0, "tracking_ang_vel": 1.0}}}
+    row = lambda it, lin, tilt: {  # noqa: E731
+        "iteration": it, "env/terminate/tilt": tilt, "env/terminate/contact": 0.0001,
+        "env/reward/tracking_lin_vel": lin, "env/reward/tracking_ang_vel": 0.01,
+        "train/reward_mean": 0.05, "train/value_loss": 0.1, "train/value_mean": 3.0,
+        "train/action_std": 0.5}
+    rows = [row(5, 0.02, 0.0), row(10, 0.04, 0.0), row(15, 0.036, 0.001), row(20, 0.036, 0.0)]
+    h = check.halves(config, rows)
+    assert h["first"]["lin"] == pytest.approx(0.75) and h["second"]["lin"] == pytest.approx(0.9)
+    assert h["first"]["yaw"] == pytest.approx(0.5)
+    assert h["first"]["falls_per_1k"] == pytest.approx(0.1)
+    assert h["second"]["falls_per_1k"] == pytest.approx(0.6)
+    assert h["last"]["iteration"] == 20
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.yaml").write_text("env:\n  control_dt: 0.02\n")
+    (run / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows))
+    line = check.table([("a run", str(run))]).splitlines()[-1]
+    assert line.startswith("| a run | 0.10 / 0.60 |"), line
