@@ -137,6 +137,26 @@ def test_probe_constant_reward_truncated_value_bootstraps():
     assert int(state.iteration) == 25 and int(state.env_steps) == 25 * TINY.batch_size
 
 
+def test_critic_warmup_holds_the_actor_and_the_learning_rate():
+    task = ct.best_action_task(action_size=2)
+    config = dataclasses.replace(TINY, critic_warmup_iterations=2)
+    init, train_step = ppo.make_train_step(task.reset, task.step, config, task.action_size)
+    step = jax.jit(train_step)
+    states = [init(jax.random.PRNGKey(0))]
+    for _ in range(3):
+        states.append(step(states[-1])[0])
+    leaves = [jax.tree.leaves(s.params) for s in states]
+    n_actor = len(jax.tree.leaves(states[0].params.actor))
+    lrs = [float(s.opt_state.hyperparams["learning_rate"]) for s in states]
+    for k in (1, 2):  # the warm-up: the actor and the rate as they were, the critic trained
+        assert all(np.array_equal(a, b) for a, b in zip(leaves[k][:n_actor], leaves[0]))
+        assert not any(np.array_equal(a, b) for a, b in zip(leaves[k][n_actor:],
+                                                             leaves[k - 1][n_actor:]))
+        assert lrs[k] == lrs[0]
+    assert not any(np.array_equal(a, b) for a, b in zip(leaves[3][:n_actor], leaves[2]))
+    assert lrs[3] != lrs[0]  # the KL rule acts again (no KL in the warm-up: it would grow)
+
+
 def test_env_step_counter_saturates_instead_of_wrapping():
     task = ct.constant_reward_task(1, terminate=True)
     init, train_step = ppo.make_train_step(task.reset, task.step, TINY, task.action_size)

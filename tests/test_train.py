@@ -164,25 +164,25 @@ def test_init_from_carries_the_learner_into_fresh_envs(smoke_run, tmp_path):
     assert summary["init_from"] == smoke_run and summary["iterations"] == 1
 
 
-def test_init_from_a_policy_file_warms_the_critic_with_the_actor_held(smoke_run, tmp_path):
+def test_init_from_a_policy_file_starts_from_its_actor(smoke_run, tmp_path, capsys):
+    # The smoke config itself (its compiled step is shared); the critic warm-up is in test_ppo.
     from catwalk_jax import deploy
 
     src, out = os.path.join(smoke_run, "policy.npz"), str(tmp_path / "from_file")
-    assert train.main(SMOKE + [f"out_dir={out}", "iterations=2", f"init_from={src}",
-                               "ppo.critic_warmup_iterations=1"]) == 0
+    assert train.main(SMOKE + [f"out_dir={out}", "iterations=1", f"init_from={src}",
+                               "seed=1"]) == 0  # another seed: another untrained actor
+    assert f"warm start: the actor and observation statistics of {src}" in capsys.readouterr().out
+    assert json.load(open(os.path.join(out, "summary.json")))["init_from"] == src
     resolved = config_lib.resolve(config_lib.load_run_config(out))
-    abstract = jax.eval_shape(train.build(resolved).init, jax.random.PRNGKey(0))
-    states = [ckpt.restore(os.path.join(out, "checkpoints"), abstract, step=k)[1] for k in (1, 2)]
-    file = deploy.Policy.load(src)
-    with np.load(src) as archive:
-        log_std = archive["action_log_std"]
-    for k, state in enumerate(states):
-        actor = state.params.actor["params"]
-        same = [np.array_equal(actor["MLP_0"][f"Dense_{i}"]["kernel"], w)
-                for i, w in enumerate(file.weights)] + [np.array_equal(actor["log_std"], log_std)]
-        assert all(same) if k == 0 else not any(same)  # held in the warm-up, trained after it
-    lr = states[0].opt_state.hyperparams["learning_rate"]  # no KL in the warm-up: the rule waits
-    assert np.float32(lr) == np.float32(resolved.hyper.learning_rate)
+    trainer = train.build(resolved)
+    state = ckpt.restore(os.path.join(out, "checkpoints"),
+                         jax.eval_shape(trainer.init, jax.random.PRNGKey(1)))[1]
+    untrained = trainer.init(jax.random.PRNGKey(1)).params.actor
+    kernel = lambda actor: np.asarray(actor["params"]["MLP_0"]["Dense_0"]["kernel"])  # noqa: E731
+    start = deploy.Policy.load(src).weights[0]
+    # Two Adam steps of lr 1e-3 from the file's weights, far nearer than the untrained actor.
+    assert np.abs(kernel(state.params.actor) - start).max() < 0.01
+    assert np.abs(kernel(untrained) - start).max() > 0.1
 
 
 def test_init_from_a_misfit_is_refused_before_any_folder(smoke_run, tmp_path, capsys):
