@@ -209,10 +209,7 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
     start_iteration = 0
     learned = None
     if cfg.init_from and not resume:  # before the new folder: a misfit leaves nothing behind
-        abstract = jax.eval_shape(trainer.init, key)
-        learned = (warm_start.read_policy_file(cfg.init_from, abstract, resolved)
-                   if warm_start.is_policy_file(cfg.init_from)
-                   else warm_start.restore(cfg.init_from, abstract))  # fmt: skip
+        learned = warm_start.load(cfg.init_from, jax.eval_shape(trainer.init, key), resolved)
     if resume:
         abstract = jax.eval_shape(trainer.init, key)
         start_iteration, state = ckpt.restore(ckpt_dir, abstract)
@@ -259,17 +256,10 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
             init = trainer.init if mesh is None else parallel.make_sharded_init(
                 trainer.init, mesh, env_axis)
             state = init(key)
-            if isinstance(learned, warm_start.PolicyStart):
-                log.note(f"warm start: the actor and observation statistics of "
-                         f"{cfg.init_from}; a fresh critic, critic warm-up "
-                         f"{resolved.ppo.critic_warmup_iterations} iterations")
-                for line in learned.notes:
-                    log.note(f"warm start: {line}")
-                state = warm_start.merge_policy_file(state, learned)
-            elif learned is not None:
-                log.note(f"warm start: the learner of {cfg.init_from}")
-                state = warm_start.merge(state, learned)
             if learned is not None:
+                for line in warm_start.describe(cfg.init_from, learned):
+                    log.note(f"warm start: {line}")
+                state = warm_start.apply(state, learned)
                 state = (jax.device_put(state) if mesh is None
                          else parallel.shard_train_state(state, mesh, env_axis))
         iteration = start_iteration

@@ -180,6 +180,29 @@ def _place(leaf: jax.Array, value: np.ndarray) -> jax.Array:
     return jnp.broadcast_to(value, leaf.shape)
 
 
+def load(path: str, abstract_state: ppo.TrainState, resolved: Any) -> ppo.TrainState | PolicyStart:
+    """What `init_from=path` starts a run with: a policy file's checked contents, or a run
+    folder's learner. Raises WarmStartError or CheckpointError (one line) on a misfit."""
+    if is_policy_file(path):
+        return read_policy_file(path, abstract_state, resolved)
+    return restore(path, abstract_state)
+
+
+def apply(fresh: ppo.TrainState, learned: ppo.TrainState | PolicyStart) -> ppo.TrainState:
+    """`fresh` (a new run's initial state) started from what `load` returned."""
+    if isinstance(learned, PolicyStart):
+        return merge_policy_file(fresh, learned)
+    return merge(fresh, learned)
+
+
+def describe(path: str, learned: ppo.TrainState | PolicyStart) -> list[str]:
+    """Log lines saying what a run starts from."""
+    if isinstance(learned, PolicyStart):
+        return [f"the actor and observation statistics of {path}; a fresh critic",
+                *learned.notes]
+    return [f"the learner of {path}"]
+
+
 def merge_policy_file(fresh: ppo.TrainState, start: PolicyStart) -> ppo.TrainState:
     """`fresh` with the file's actor leaves and policy-observation statistics; its critic,
     optimiser state, critic statistics, std (where the file has none) and envs unchanged."""

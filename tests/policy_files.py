@@ -2,6 +2,7 @@
 or arrays changed (bad-input tests)."""
 
 import json
+from types import SimpleNamespace
 
 import jax
 import jax.numpy as jnp
@@ -41,6 +42,19 @@ def export_random(tmp_path, ppo_cfg, env_cfg=None, name="policy.npz", extra=None
     meta = export.export_policy(path, params, stats, env_cfg or env_lib.EnvConfig(), ppo_cfg,
                                 extra)  # fmt: skip
     return path, meta, params, stats
+
+
+def params_only_state(params, normalizer) -> ppo.TrainState:
+    """A TrainState holding only what a warm start reads and writes (no envs, no optimiser)."""
+    return ppo.TrainState(params=params, opt_state=None, normalizer=normalizer, env_state=None,
+                          policy_carry=None, episode_return=None, episode_length=None, key=None,
+                          iteration=None, env_steps=None, hyper=None)  # fmt: skip
+
+
+def resolved_stub(ppo_cfg, env_cfg=None, num_seeds=1) -> SimpleNamespace:
+    """The parts of a config.Resolved that warm_start.read_policy_file reads."""
+    return SimpleNamespace(ppo=ppo_cfg, env=env_cfg or env_lib.EnvConfig(),
+                           train=SimpleNamespace(num_seeds=num_seeds))  # fmt: skip
 
 
 def rewrite_policy(src, dst, meta_change=None, drop=(), arrays_change=None) -> str:

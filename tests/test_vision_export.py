@@ -22,7 +22,7 @@ from catwalk_jax import env as env_lib
 from catwalk_jax import networks_vision as nv
 from catwalk_jax import normalization as norm
 from catwalk_jax.types import Observation
-from policy_files import rewrite_policy
+from policy_files import params_only_state, resolved_stub, rewrite_policy
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 TINY = nv.VisionNetConfig(
@@ -128,21 +128,15 @@ def test_numpy_and_jax_steps_match_the_flax_actor(tmp_path, net, camera, activat
 
 
 def test_a_vision_file_warm_starts_the_actor_and_leaves_the_estimator_fresh(tmp_path):
-    from types import SimpleNamespace
-
     from catwalk_jax import warm_start
 
     path = tmp_path / "policy.npz"
     actor, params, stats, _ = _export_vision(path, TINY, CAMERA)
     fresh_actor = actor.init(jax.random.key(9), Observation(jnp.zeros(48), jnp.zeros(235),
                                                             jnp.zeros(CAMERA.shape)))
-    fresh = ppo.TrainState(
-        params=ppo.ActorCriticParams(fresh_actor, {}), opt_state=None,
-        normalizer=norm.init_obs_normalizer(48, 235), env_state=None, policy_carry=None,
-        episode_return=None, episode_length=None, key=None, iteration=None, env_steps=None,
-        hyper=None)  # fmt: skip
-    resolved = SimpleNamespace(ppo=ppo.PPOConfig(vision=TINY), env=env_lib.EnvConfig(depth=CAMERA),
-                               train=SimpleNamespace(num_seeds=1))  # fmt: skip
+    fresh = params_only_state(ppo.ActorCriticParams(fresh_actor, {}),
+                              norm.init_obs_normalizer(48, 235))
+    resolved = resolved_stub(ppo.PPOConfig(vision=TINY), env_lib.EnvConfig(depth=CAMERA))
     merged = warm_start.merge_policy_file(
         fresh, warm_start.read_policy_file(str(path), fresh, resolved))
     flat = jax.tree_util.tree_flatten_with_path
@@ -154,8 +148,7 @@ def test_a_vision_file_warm_starts_the_actor_and_leaves_the_estimator_fresh(tmp_
     np.testing.assert_allclose(merged.normalizer.policy.mean, stats.mean)
     with pytest.raises(warm_start.WarmStartError, match="a vision_gru policy; this config "
                                                         "trains the mlp actor"):
-        warm_start.read_policy_file(str(path), fresh, SimpleNamespace(
-            ppo=ppo.PPOConfig(), env=env_lib.EnvConfig(), train=resolved.train))
+        warm_start.read_policy_file(str(path), fresh, resolved_stub(ppo.PPOConfig()))
 
 
 def test_header_records_network_camera_and_no_estimator(tmp_path):

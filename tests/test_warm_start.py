@@ -2,8 +2,6 @@
 fresh train state, nothing else does, and a misfit is one clear error. No env, no MJX: the
 run end to end (with the critic warm-up) is in tests/test_train.py."""
 
-from types import SimpleNamespace
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -14,7 +12,8 @@ from catwalk_jax import env as env_lib
 from catwalk_jax import networks as nets
 from catwalk_jax import normalization as norm
 from catwalk_jax.types import Observation
-from policy_files import ACT, CRITIC, OBS, export_random, rewrite_policy
+from policy_files import (ACT, CRITIC, OBS, export_random, params_only_state, resolved_stub,
+                          rewrite_policy)
 
 
 def _fresh_state(ppo_cfg, num_seeds=1, seed=5):
@@ -30,14 +29,7 @@ def _fresh_state(ppo_cfg, num_seeds=1, seed=5):
     if num_seeds > 1:
         params, normalizer = jax.tree.map(
             lambda x: jnp.broadcast_to(x, (num_seeds,) + x.shape), (params, normalizer))
-    return ppo.TrainState(params=params, opt_state=None, normalizer=normalizer, env_state=None,
-                          policy_carry=None, episode_return=None, episode_length=None, key=None,
-                          iteration=None, env_steps=None, hyper=None)  # fmt: skip
-
-
-def _resolved(ppo_cfg, num_seeds=1, env_cfg=None):
-    return SimpleNamespace(ppo=ppo_cfg, env=env_cfg or env_lib.EnvConfig(),
-                           train=SimpleNamespace(num_seeds=num_seeds))  # fmt: skip
+    return params_only_state(params, normalizer)
 
 
 @pytest.mark.parametrize("std_mode,num_seeds", [("log", 1), ("state_dependent", 1), ("log", 3)])
@@ -46,7 +38,7 @@ def test_merged_actor_acts_as_the_file_and_keeps_the_fresh_critic(tmp_path, std_
                             std_mode=std_mode)  # fmt: skip
     path, _, params, stats = export_random(tmp_path, ppo_cfg, extra={"iterations": 7})
     fresh = _fresh_state(ppo_cfg, num_seeds)
-    start = warm_start.read_policy_file(path, fresh, _resolved(ppo_cfg, num_seeds))
+    start = warm_start.read_policy_file(path, fresh, resolved_stub(ppo_cfg, num_seeds=num_seeds))
     merged = warm_start.merge_policy_file(fresh, start)
 
     policy_fn = ppo.make_policy(ppo_cfg, nets.EnvSizes(OBS, CRITIC, ACT))
@@ -80,7 +72,7 @@ def test_a_file_without_its_std_keeps_the_configs_initial_std(tmp_path):
     old = rewrite_policy(path, tmp_path / "old.npz", drop=("action_log_std",))
     fresh = _fresh_state(ppo_cfg)
     merged = warm_start.merge_policy_file(
-        fresh, warm_start.read_policy_file(old, fresh, _resolved(ppo_cfg)))
+        fresh, warm_start.read_policy_file(old, fresh, resolved_stub(ppo_cfg)))
     np.testing.assert_allclose(np.exp(merged.params.actor["params"]["log_std"]), 0.4, rtol=1e-6)
 
 
@@ -90,26 +82,26 @@ def test_misfits_are_one_line_errors(tmp_path):
     junk = tmp_path / "junk.npz"
     junk.write_text("not a policy")
     cases = [
-        (path, ppo.PPOConfig(actor_hidden_sizes=(8,)), None,
+        (path, ppo.PPOConfig(actor_hidden_sizes=(8,)),
          "MLP_0/Dense_0/kernel has shape (48, 16), this config's (48, 8)"),
-        (path, ppo.PPOConfig(actor_hidden_sizes=(16, 16)), None, "lacks the actor's MLP_0/Dense_2"),
-        (path, ppo.PPOConfig(actor_hidden_sizes=()), None, "file's MLP_0/Dense_1/kernel is not in"),
-        (path, ppo.PPOConfig(actor_hidden_sizes=(16,), normalize_policy_obs=False), None,
+        (path, ppo.PPOConfig(actor_hidden_sizes=(16, 16)), "lacks the actor's MLP_0/Dense_2"),
+        (path, ppo.PPOConfig(actor_hidden_sizes=()), "file's MLP_0/Dense_1/kernel is not in"),
+        (path, ppo.PPOConfig(actor_hidden_sizes=(16,), normalize_policy_obs=False),
          "ppo.normalize_policy_obs=false"),
-        (path, ppo.PPOConfig(actor_hidden_sizes=(16,), normalizer_eps=1e-3), None,
+        (path, ppo.PPOConfig(actor_hidden_sizes=(16,), normalizer_eps=1e-3),
          "obs_eps=0.01, this config's ppo.normalizer_eps=0.001"),
-        (str(junk), ppo_cfg, None, "cannot read policy file"),
+        (str(junk), ppo_cfg, "cannot read policy file"),
     ]
-    for file, cfg, env_cfg, needle in cases:
+    for file, cfg, needle in cases:
         with pytest.raises(warm_start.WarmStartError) as err:
-            warm_start.read_policy_file(file, _fresh_state(cfg), _resolved(cfg, env_cfg=env_cfg))
+            warm_start.read_policy_file(file, _fresh_state(cfg), resolved_stub(cfg))
         assert needle in str(err.value) and "\n" not in str(err.value), str(err.value)
 
 
 def test_other_actuation_settings_are_noted_not_refused(tmp_path):
     ppo_cfg = ppo.PPOConfig(actor_hidden_sizes=(16,))
     path, *_ = export_random(tmp_path, ppo_cfg, env_cfg=env_lib.EnvConfig(kp=20.0))
-    start = warm_start.read_policy_file(path, _fresh_state(ppo_cfg), _resolved(ppo_cfg))
+    start = warm_start.read_policy_file(path, _fresh_state(ppo_cfg), resolved_stub(ppo_cfg))
     assert start.notes == ("kp is 20 in the file, 30 here",)
 
 
