@@ -236,6 +236,7 @@ class Policy(_Actuation):
     obs_eps: float
     weights: list[np.ndarray]
     biases: list[np.ndarray]
+    action_log_std: np.ndarray | None = None  # [A] training's noise, for a warm start alone
 
     @classmethod
     def load(cls, path: str) -> Policy | VisionPolicy:
@@ -261,6 +262,8 @@ class Policy(_Actuation):
                     obs_eps=float(archive["obs_eps"]),
                     weights=[np.asarray(archive[f"layer{i}_w"], np.float64) for i in range(n)],
                     biases=[np.asarray(archive[f"layer{i}_b"], np.float64) for i in range(n)],
+                    action_log_std=(np.asarray(archive["action_log_std"], np.float64)
+                                    if "action_log_std" in archive.files else None),
                 )
             except (ValueError, TypeError) as err:
                 raise PolicyFileError(f"{path}: bad array ({err})") from None

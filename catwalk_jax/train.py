@@ -323,6 +323,11 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
     finally:
         restore_signal_handlers()
     log.close()
+    if cfg.evaluate and "stopped_by_signal" in summary:  # a signal means stop now
+        summary["evaluation_skipped"] = (
+            f"stopped by {summary['stopped_by_signal']}; evaluate later with `python -m "
+            f"catwalk_jax.evaluate policy={os.path.join(out_dir, 'policy.npz')} terrain=flat "
+            f"out={os.path.join(out_dir, 'eval')}`")
     write_outputs(summary)
     if cfg.evaluate and "stopped_by_signal" not in summary:
         _evaluate(cfg, out_dir)
@@ -456,8 +461,9 @@ def main(argv: list[str] | None = None) -> int:
                   f"{summary.get('steady_env_steps_per_s')} env steps/s)", flush=True)
             if "stopped_by_signal" in summary:  # the later runs of a sweep do not start
                 print(f"stopped by {summary['stopped_by_signal']} at iteration "
-                      f"{summary['iterations']}; continue with resume={out_dir}",
-                      file=sys.stderr, flush=True)
+                      f"{summary['iterations']}; continue with resume={out_dir}"
+                      + ("; the evaluation was skipped" if "evaluation_skipped" in summary
+                         else ""), file=sys.stderr, flush=True)
                 return 128 + signal.Signals[summary["stopped_by_signal"]].value
     except (ConfigError, ckpt.CheckpointError, warm_start.WarmStartError) as err:
         print(f"error: {err}", file=sys.stderr)

@@ -94,15 +94,14 @@ def is_policy_file(path: str) -> bool:
     return os.path.isfile(path)
 
 
-def _file_actor(path: str, policy: deploy.Policy | deploy.VisionPolicy) -> dict[str, np.ndarray]:
+def _file_actor(policy: deploy.Policy | deploy.VisionPolicy) -> dict[str, np.ndarray]:
     if isinstance(policy, deploy.VisionPolicy):
         return {k[len(deploy.ACTOR_PREFIX):]: v for k, v in policy.params.items()}
     arrays = {}
     for i, (w, b) in enumerate(zip(policy.weights, policy.biases)):
         arrays[f"MLP_0/Dense_{i}/kernel"], arrays[f"MLP_0/Dense_{i}/bias"] = w, b
-    with np.load(path, allow_pickle=False) as archive:
-        if "action_log_std" in archive.files:
-            arrays["log_std"] = np.asarray(archive["action_log_std"], np.float64)
+    if policy.action_log_std is not None:
+        arrays["log_std"] = policy.action_log_std
     return arrays
 
 
@@ -145,7 +144,7 @@ def read_policy_file(path: str, abstract_state: ppo.TrainState, resolved: Any) -
                              f"observations, this env gives {obs_size}")
     seeds = resolved.train.num_seeds > 1
     want = {k: s[1:] if seeds else s for k, s in _leaf_shapes(abstract_state.params.actor).items()}
-    actor = _file_actor(path, policy)
+    actor = _file_actor(policy)
     last = f"MLP_0/Dense_{len(getattr(policy, 'weights', [])) - 1}/"
     missing = [k for k in want if k not in actor and not k.startswith(FRESH_IN_FILE)]
     if missing:

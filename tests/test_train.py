@@ -117,12 +117,17 @@ def test_sigterm_saves_at_the_chunk_end_and_resumes_as_uninterrupted(smoke_run, 
 
     monkeypatch.setattr(runlog.RunLogger, "log", log_and_signal)
     before = signal.getsignal(signal.SIGTERM)
+    evaluated = []
+    monkeypatch.setattr(train, "_evaluate", lambda cfg, out_dir: evaluated.append(out_dir))
     out = str(tmp_path / "preempted")
-    assert train.main(SMOKE + [f"out_dir={out}", "iterations=4"]) == 128 + signal.SIGTERM
+    assert train.main(SMOKE + [f"out_dir={out}", "iterations=4", "evaluate=true"]) == (
+        128 + signal.SIGTERM)
     assert signal.getsignal(signal.SIGTERM) is before
-    assert f"resume={out}" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert f"resume={out}" in err and "the evaluation was skipped" in err
     summary = json.load(open(os.path.join(out, "summary.json")))
     assert summary["stopped_by_signal"] == "SIGTERM" and summary["iterations"] == 2
+    assert not evaluated and "catwalk_jax.evaluate policy=" in summary["evaluation_skipped"]
     assert "in_progress" not in summary and os.path.exists(os.path.join(out, "policy.npz"))
     signals.clear()
     assert train.main([f"resume={out}", "iterations=4"]) == 0
