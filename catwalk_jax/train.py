@@ -68,10 +68,13 @@ class _StopRequest:
 
     def install(self):
         """Handle SIGINT and SIGTERM; returns the function that puts the old handlers back.
-        Off the main thread (signals reach only that one) it installs nothing."""
+        Off the main thread (signals reach only that one) it installs nothing. A signal that
+        was ignored stays ignored: a shell starts background jobs with SIGINT ignored, so that
+        a Ctrl-C meant for the foreground does not stop them."""
         if threading.current_thread() is not threading.main_thread():
             return lambda: None
-        previous = {s: signal.signal(s, self.handle) for s in (signal.SIGINT, signal.SIGTERM)}
+        previous = {s: signal.signal(s, self.handle) for s in (signal.SIGINT, signal.SIGTERM)
+                    if signal.getsignal(s) is not signal.SIG_IGN}  # fmt: skip
 
         def restore() -> None:
             for signum, handler in previous.items():

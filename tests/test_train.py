@@ -102,11 +102,15 @@ def test_export_every_leaves_a_policy_when_a_run_is_cut_short(tmp_path, monkeypa
 
 
 def test_sigterm_saves_at_the_chunk_end_and_resumes_as_uninterrupted(smoke_run, tmp_path,
-                                                                        monkeypatch, capsys):
+                                                                        monkeypatch, capsys,
+                                                                        request):
     import signal
 
     from catwalk_jax import runlog
 
+    # As in a terminal, whatever launched pytest (a shell's background job ignores SIGINT).
+    outer_int = signal.signal(signal.SIGINT, signal.default_int_handler)
+    request.addfinalizer(lambda: signal.signal(signal.SIGINT, outer_int))
     real_log = runlog.RunLogger.log
     signals = {2: [signal.SIGTERM]}  # iteration -> signals sent while it is logged
 
@@ -146,6 +150,20 @@ def test_sigterm_saves_at_the_chunk_end_and_resumes_as_uninterrupted(smoke_run, 
     assert train.main(["-m", "experiment=smoke", "seed=0,1", "iterations=2",
                        f"out_dir={root}"]) == 128 + signal.SIGTERM
     assert (root / "0" / "policy.npz").exists() and not (root / "1").exists()
+
+
+def test_an_ignored_signal_stays_ignored(request):
+    import signal
+
+    outer_int = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    request.addfinalizer(lambda: signal.signal(signal.SIGINT, outer_int))
+    stop = train._StopRequest()
+    restore = stop.install()
+    assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    assert signal.getsignal(signal.SIGTERM) == stop.handle  # a bound method: a new one each time
+    restore()
+    assert signal.getsignal(signal.SIGTERM) != stop.handle
+    assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
 
 
 def test_init_from_carries_the_learner_into_fresh_envs(smoke_run, tmp_path):
