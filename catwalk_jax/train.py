@@ -327,14 +327,21 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
         restore_signal_handlers()
     log.close()
     if cfg.evaluate and "stopped_by_signal" in summary:  # a signal means stop now
-        summary["evaluation_skipped"] = (
-            f"stopped by {summary['stopped_by_signal']}; evaluate later with `python -m "
-            f"catwalk_jax.evaluate policy={os.path.join(out_dir, 'policy.npz')} terrain=flat "
-            f"out={os.path.join(out_dir, 'eval')}`")
+        summary["evaluation_skipped"] = (f"stopped by {summary['stopped_by_signal']}; evaluate "
+                                         f"later with `{_evaluate_command(cfg, out_dir)}`")
     write_outputs(summary)
     if cfg.evaluate and "stopped_by_signal" not in summary:
         _evaluate(cfg, out_dir)
     return summary
+
+
+def _evaluate_command(cfg: config_lib.TrainConfig, out_dir: str) -> str:
+    """The shell command that evaluates the run's policy as `_evaluate` does (without the
+    shipped policies beside it)."""
+    return (f"python -m catwalk_jax.evaluate "
+            f"policy={cfg.experiment}={os.path.join(out_dir, 'policy.npz')} terrain=flat "
+            f"episodes={cfg.eval_episodes} seconds={cfg.eval_seconds:g} "
+            f"out={os.path.join(out_dir, 'eval')}")
 
 
 def _evaluate(cfg: config_lib.TrainConfig, out_dir: str) -> None:

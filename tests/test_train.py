@@ -131,7 +131,9 @@ def test_sigterm_saves_at_the_chunk_end_and_resumes_as_uninterrupted(smoke_run, 
     assert f"resume={out}" in err and "the evaluation was skipped" in err
     summary = json.load(open(os.path.join(out, "summary.json")))
     assert summary["stopped_by_signal"] == "SIGTERM" and summary["iterations"] == 2
-    assert not evaluated and "catwalk_jax.evaluate policy=" in summary["evaluation_skipped"]
+    assert not evaluated and (f"catwalk_jax.evaluate policy=smoke={out}/policy.npz terrain=flat "
+                              f"episodes=4 seconds=10 out={out}/eval`"
+                              in summary["evaluation_skipped"])
     assert "in_progress" not in summary and os.path.exists(os.path.join(out, "policy.npz"))
     signals.clear()
     assert train.main([f"resume={out}", "iterations=4"]) == 0
