@@ -27,6 +27,7 @@ import functools
 import json
 import math
 import os
+import shlex
 import signal
 import sys
 import threading
@@ -337,11 +338,12 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
 
 def _evaluate_command(cfg: config_lib.TrainConfig, out_dir: str) -> str:
     """The shell command that evaluates the run's policy as `_evaluate` does (without the
-    shipped policies beside it)."""
-    return (f"python -m catwalk_jax.evaluate "
-            f"policy={cfg.experiment}={os.path.join(out_dir, 'policy.npz')} terrain=flat "
-            f"episodes={cfg.eval_episodes} seconds={cfg.eval_seconds:g} "
-            f"out={os.path.join(out_dir, 'eval')}")
+    shipped policies beside it); quoted, so that a folder with spaces pastes as one argument."""
+    return shlex.join([
+        "python", "-m", "catwalk_jax.evaluate",
+        f"policy={cfg.experiment}={os.path.join(out_dir, 'policy.npz')}", "terrain=flat",
+        f"episodes={cfg.eval_episodes}", f"seconds={cfg.eval_seconds:g}",
+        f"out={os.path.join(out_dir, 'eval')}"])
 
 
 def _evaluate(cfg: config_lib.TrainConfig, out_dir: str) -> None:
