@@ -154,6 +154,16 @@ def test_sigterm_saves_at_the_chunk_end_and_resumes_as_uninterrupted(smoke_run, 
     assert (root / "0" / "policy.npz").exists() and not (root / "1").exists()
 
 
+def test_skipped_evaluation_command_keeps_a_spaced_folder_as_one_argument():
+    import shlex
+
+    cfg = config_lib.resolve(config_lib.compose(["experiment=smoke"])).train
+    out = "/tmp/my runs/smoke 1"
+    argv = shlex.split(train._evaluate_command(cfg, out))
+    assert argv[:3] == ["python", "-m", "catwalk_jax.evaluate"]
+    assert f"policy=smoke={out}/policy.npz" in argv and f"out={out}/eval" in argv
+
+
 def test_an_ignored_signal_stays_ignored(request):
     import signal
 
