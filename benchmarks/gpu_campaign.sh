@@ -14,7 +14,10 @@
 # vision_rough (3072 envs, the paper's ~3000) side by side for ROUGH_MIN / VISION_MIN minutes
 # (default 14 / 13), then the benchmark with brax's PPO and PPO at 16,384 envs alone, then
 # the vision benchmark alone (limits BENCH_S / VBENCH_S seconds, default 330 / 120; 0 skips).
-# PLAN vision: vision_rough alone for VISION_MIN minutes (3072 envs), then the vision benchmark.
+# PLAN vision: vision_rough alone for VISION_MIN minutes (3072 envs), then the vision benchmark
+# (VBENCH_S=0 skips it; measured alone on an H200 on 2026-12-19). INIT_FROM, as for finish but
+# with no default: the run goes on from it (a policy file's critic warms up first), so that
+# the vision policy, 61-85 minutes of H200 from convergence, gains across leases.
 # PLAN bench (what 2026-12-14's third lease left unmeasured): env at 16,384, our PPO at 4,096,
 # brax's PPO at 4,096 and our PPO at 16,384 (BENCH_S, default 540), then the vision benchmark
 # with PPO at 3,072 envs (VBENCH_S, default 300).
@@ -40,20 +43,32 @@
 # The last collect of a lease may pass STOP_AFTER (see gpu_collect.sh): the runs then stop
 # with SIGTERM and save, so LEASE_END can be the hopeful one (start-up minutes unknown).
 # Order = priority: a lease may end early.
-# Expects PYTHONPATH to hold the carried wheels (see ../shared/device/wheels.sh).
+# Expects PYTHONPATH to hold the carried wheels (made by benchmarks/device_wheels.sh); `start`
+# refuses to launch when a module the runs import is missing (CAMPAIGN_MODULES: that list).
 set -u
-C=/tmp/campaign
+C=${CAMPAIGN_DIR:-/tmp/campaign}  # CAMPAIGN_DIR: for tests
 PLAN=${2:-blind4}
+MODULES=${CAMPAIGN_MODULES:-jax mujoco mujoco.mjx brax flax optax orbax.checkpoint numpy hydra \
+  omegaconf tensorboardX matplotlib imageio tqdm}
 if [ "${1:-}" = start ]; then
   case $PLAN in blind4|rough20|rough_vision|vision|bench|finish|pair) ;;
     *) echo "error: plan '$PLAN' unknown; allowed: blind4, rough20, rough_vision, vision, bench, finish, pair" >&2
        exit 2;; esac
+  # find_spec, not import: jax would take seconds to initialise the GPU here.
+  missing=$(python3 -c 'import importlib.util as u, sys
+def found(m):
+    try: return u.find_spec(m) is not None
+    except ImportError: return False
+print(" ".join(m for m in sys.argv[1:] if not found(m)))' $MODULES) || missing="(python3 failed)"
+  [ -z "$missing" ] || {
+    echo "error: module(s) $missing missing on this machine; carry .whl/ made by" \
+      "benchmarks/device_wheels.sh and put it on PYTHONPATH" >&2; exit 2; }
   mkdir -p $C && rm -rf $C/src && mkdir $C/src
   cp -r catwalk_jax experiments benchmarks pyproject.toml $C/src/
   # A snapshot made by `git archive` carries its commit in COMMIT (there is no .git there).
   { git rev-parse HEAD 2>/dev/null || cat COMMIT 2>/dev/null; } > $C/commit.txt
   git status --short > $C/git_status.txt 2>/dev/null || true
-  setsid nohup env ROUGH_MIN=${ROUGH_MIN:-14} VISION_MIN=${VISION_MIN:-13} \
+  setsid nohup env CAMPAIGN_DIR=$C ROUGH_MIN=${ROUGH_MIN:-14} VISION_MIN=${VISION_MIN:-13} \
     BENCH_S=${BENCH_S:-} VBENCH_S=${VBENCH_S:-} DEADLINE_S=${DEADLINE_S:-1300} \
     LEASE_END=${LEASE_END:-} WARMUP_ITERS=${WARMUP_ITERS:-} INIT_STD=${INIT_STD:-} \
     INIT_FROM=$([ "${INIT_FROM:-none}" = none ] && echo "${INIT_FROM:-}" || realpath "$INIT_FROM") \
@@ -131,7 +146,13 @@ elif [ $PLAN = finish ] || [ $PLAN = pair ]; then
     wait $first $!  # not a bare `wait`: the nvidia-smi logger never ends
   fi
 elif [ $PLAN = vision ]; then  # VISION_MIN=0: the benchmark alone
-  [ "${VISION_MIN:-13}" != 0 ] && train vision_rough ${VISION_MIN:-13} 0.85 ppo.num_envs=3072
+  warm=()  # INIT_FROM (a run folder or policy file, e.g. the shipped vision_rough.npz): go on
+  if [ -n "${INIT_FROM:-}" ] && [ "$INIT_FROM" != none ]; then
+    warm=(init_from=$INIT_FROM)
+    [ -f "$INIT_FROM" ] && warm+=(ppo.critic_warmup_iterations=${WARMUP_ITERS:-50})
+  fi
+  [ "${VISION_MIN:-13}" != 0 ] && train vision_rough ${VISION_MIN:-13} 0.85 ppo.num_envs=3072 \
+    "${warm[@]}"
 elif [ $PLAN = rough20 ]; then
   train blind_rough 18 0.85 ppo.num_envs=8192
   bench_rough 420

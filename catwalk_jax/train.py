@@ -469,8 +469,9 @@ def main(argv: list[str] | None = None) -> int:
             if multirun:
                 print(f"[multirun] {' '.join(job)}", flush=True)
             summary = train(resolved, out_dir, resume=resume, raw_cfg=raw)
-            print(f"done: {out_dir} ({summary.get('wall_s')} s, "
-                  f"{summary.get('steady_env_steps_per_s')} env steps/s)", flush=True)
+            rate = summary.get("steady_env_steps_per_s")  # None: one chunk, nothing steady
+            rate = f"{rate:,.0f} env steps/s" if rate else "no steady chunk to time"
+            print(f"done: {out_dir} ({summary.get('wall_s')} s, {rate})", flush=True)
             if "stopped_by_signal" in summary:  # the later runs of a sweep do not start
                 print(f"stopped by {summary['stopped_by_signal']} at iteration "
                       f"{summary['iterations']}; continue with resume={out_dir}"

@@ -1,4 +1,5 @@
-"""benchmarks/gpu_collect.sh packs a GPU campaign small enough for a device call to return."""
+"""The GPU campaign scripts: gpu_collect.sh packs a campaign small enough for a device call to
+return; gpu_campaign.sh refuses to start on a machine that lacks a module or given a bad plan."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import tarfile
 import pytest
 
 SCRIPT = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "gpu_collect.sh"
+CAMPAIGN = SCRIPT.with_name("gpu_campaign.sh")
 
 
 def _fake_campaign(root: pathlib.Path) -> None:
@@ -48,3 +50,18 @@ def test_pack_keeps_only_the_newest_learner_step(tmp_path):
                 f"runs/{run}/learner/{newest}/default/arrays"} <= names
     assert not any(n.startswith(("jax_cache", "runs/isaaclab_like/checkpoints")) for n in names)
     assert "log.txt" in names
+
+
+@pytest.mark.skipif(not CAMPAIGN.exists(), reason="benchmarks/ not in this checkout")
+@pytest.mark.parametrize("plan, modules, named", [
+    ("vision", "json no_such_module_for_this_test", "no_such_module_for_this_test"),
+    ("nope", "json", "plan 'nope' unknown"),
+])
+def test_campaign_refuses_to_start_and_launches_nothing(tmp_path, plan, modules, named):
+    campaign = tmp_path / "campaign"
+    env = dict(os.environ, CAMPAIGN_DIR=str(campaign), CAMPAIGN_MODULES=modules)
+    proc = subprocess.run(["bash", str(CAMPAIGN), "start", plan], env=env, capture_output=True,
+                          text=True, timeout=60, cwd=CAMPAIGN.parents[1])  # fmt: skip
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert named in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert not campaign.exists()

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -244,9 +245,12 @@ def test_multirun_and_vmapped_seeds(tmp_path, capsys):
     p1 = json.load(open(os.path.join(root, "1", "summary.json")))
     assert p0["final_metrics"]["train/value_loss"] != p1["final_metrics"]["train/value_loss"]
     # Only traced hyperparameters differ: the second run reuses the first one's compiled step.
-    second_run = capsys.readouterr().out.split("[multirun]")[2]
+    _, first_run, second_run = capsys.readouterr().out.split("[multirun]")
     assert "hyper.learning_rate=0.0003" in second_run
     assert "compiling the train step" not in second_run
+    # The first run's one chunk includes the compile, so there is no rate to report.
+    assert "s, no steady chunk to time)" in first_run
+    assert re.search(r"done: .* s, [\d,]+ env steps/s\)", second_run)
     seeds = str(tmp_path / "seeds")
     assert train.main(["experiment=smoke", "num_seeds=2", "iterations=1", "tensorboard=false",
                        f"out_dir={seeds}"]) == 0
