@@ -7,6 +7,7 @@ import os
 import pathlib
 import subprocess
 import tarfile
+import time
 
 import pytest
 
@@ -65,3 +66,51 @@ def test_campaign_refuses_to_start_and_launches_nothing(tmp_path, plan, modules,
     assert proc.returncode == 2, proc.stdout + proc.stderr
     assert named in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
     assert not campaign.exists()
+
+
+def _dry_campaign(tmp_path, plan, **env_vars):
+    """Run `gpu_campaign.sh start PLAN` with a `python3` that only records its arguments, so
+    the plan's wiring (which runs, which warm start) is checked without JAX or a GPU."""
+    campaign, bin_dir = tmp_path / "campaign", tmp_path / "bin"
+    bin_dir.mkdir()
+    fake = bin_dir / "python3"
+    fake.write_text(f'#!/bin/sh\necho "$@" >> {tmp_path / "python3_calls"}\n')
+    fake.chmod(0o755)
+    env = dict(os.environ, CAMPAIGN_DIR=str(campaign), PATH=f"{bin_dir}:{os.environ['PATH']}",
+               **env_vars)  # fmt: skip
+    proc = subprocess.run(["bash", str(CAMPAIGN), "start", plan], env=env, capture_output=True,
+                          text=True, timeout=60, cwd=CAMPAIGN.parents[1])  # fmt: skip
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    for _ in range(300):  # the run is detached: wait for its end marker
+        if (campaign / "DONE").exists():
+            break
+        time.sleep(0.1)
+    assert (campaign / "DONE").exists(), (campaign / "driver.log").read_text()
+    trains = [line for line in (tmp_path / "python3_calls").read_text().splitlines()
+              if line.startswith("-m catwalk_jax.train")]  # fmt: skip
+    return campaign, trains
+
+
+@pytest.mark.skipif(not CAMPAIGN.exists(), reason="benchmarks/ not in this checkout")
+def test_plan_vision_goes_on_from_a_policy_file(tmp_path):
+    policy = CAMPAIGN.parents[1] / "catwalk_jax" / "policies" / "vision_rough.npz"
+    _, trains = _dry_campaign(tmp_path, "vision", INIT_FROM=str(policy), VISION_MIN="4",
+                              VBENCH_S="0")  # fmt: skip
+    (train,) = trains
+    args = train.split()
+    assert {"experiment=vision_rough", "time_limit_min=4", "ppo.num_envs=3072",
+            f"init_from={policy.resolve()}", "ppo.critic_warmup_iterations=50"} <= set(args)
+
+
+@pytest.mark.skipif(not CAMPAIGN.exists(), reason="benchmarks/ not in this checkout")
+def test_plan_finish_trains_isaaclab_like_from_the_shipped_file_until_the_lease_ends(tmp_path):
+    lease_end = int(time.time()) + 1000  # deadline 60 s before; 100 s for compile and packing
+    campaign, trains = _dry_campaign(tmp_path, "finish", BENCH_S="0", VBENCH_S="0",
+                                     LEASE_END=str(lease_end))  # fmt: skip
+    (train,) = trains
+    args = set(train.split())
+    shipped = campaign / "src" / "catwalk_jax" / "policies" / "isaaclab_like.npz"
+    assert {"experiment=isaaclab_like", "ppo.num_envs=8192", f"init_from={shipped}",
+            "ppo.critic_warmup_iterations=50", "ppo.init_std=0.5"} <= args
+    minutes = float(next(a for a in args if a.startswith("time_limit_min=")).partition("=")[2])
+    assert 13.5 <= minutes <= 14.0  # (1000 - 60 - 100) s, less the seconds the start took
