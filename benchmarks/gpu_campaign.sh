@@ -98,6 +98,15 @@ train() {  # name minutes mem_fraction overrides...
 nvidia-smi --query-gpu=timestamp,utilization.gpu,memory.used --format=csv -l 15 > $C/gpu_util.csv 2>&1 &
 UTIL_PID=$!
 
+warm_start_args() {  # path (a run folder or policy file; '' or none: from scratch) -> $warm
+  warm=()
+  [ -z "$1" ] || [ "$1" = none ] && return
+  warm=(init_from=$1)
+  # A file's critic starts untrained; its std starts at INIT_STD only where the file has none.
+  [ -f "$1" ] && warm+=(ppo.critic_warmup_iterations=${WARMUP_ITERS:-50}
+                        ppo.init_std=${INIT_STD:-0.5})
+}
+
 bench_rough() {  # seconds (0: skip) [ppo batch sizes]; BENCH_ENVS: the raw env batch sizes
   local seconds=$1; shift
   [ "$seconds" = 0 ] && { note "bench blind_rough skipped (0 s)"; return; }
@@ -131,12 +140,8 @@ elif [ $PLAN = finish ] || [ $PLAN = pair ]; then
   note "deadline $deadline: $minutes min of training (plan $PLAN)"
   if ! awk -v m=$minutes 'BEGIN { exit !(m >= 3) }'; then :
   elif [ $PLAN = finish ]; then
-    init=${INIT_FROM:-$C/src/catwalk_jax/policies/isaaclab_like.npz}
-    from_file=()
-    [ -f "$init" ] && from_file=(ppo.critic_warmup_iterations=${WARMUP_ITERS:-50}
-                                 ppo.init_std=${INIT_STD:-0.5})
-    if [ "$init" = none ]; then train isaaclab_like $minutes 0.85 ppo.num_envs=8192
-    else train isaaclab_like $minutes 0.85 ppo.num_envs=8192 init_from=$init "${from_file[@]}"; fi
+    warm_start_args "${INIT_FROM:-$C/src/catwalk_jax/policies/isaaclab_like.npz}"
+    train isaaclab_like $minutes 0.85 ppo.num_envs=8192 "${warm[@]}"
   else
     train isaaclab_like $minutes 0.42 ppo.num_envs=8192 &
     first=$!
@@ -146,11 +151,7 @@ elif [ $PLAN = finish ] || [ $PLAN = pair ]; then
     wait $first $!  # not a bare `wait`: the nvidia-smi logger never ends
   fi
 elif [ $PLAN = vision ]; then  # VISION_MIN=0: the benchmark alone
-  warm=()  # INIT_FROM (a run folder or policy file, e.g. the shipped vision_rough.npz): go on
-  if [ -n "${INIT_FROM:-}" ] && [ "$INIT_FROM" != none ]; then
-    warm=(init_from=$INIT_FROM)
-    [ -f "$INIT_FROM" ] && warm+=(ppo.critic_warmup_iterations=${WARMUP_ITERS:-50})
-  fi
+  warm_start_args "${INIT_FROM:-}"  # e.g. the shipped vision_rough.npz; none by default
   [ "${VISION_MIN:-13}" != 0 ] && train vision_rough ${VISION_MIN:-13} 0.85 ppo.num_envs=3072 \
     "${warm[@]}"
 elif [ $PLAN = rough20 ]; then

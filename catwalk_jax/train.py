@@ -470,7 +470,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"[multirun] {' '.join(job)}", flush=True)
             summary = train(resolved, out_dir, resume=resume, raw_cfg=raw)
             rate = summary.get("steady_env_steps_per_s")  # None: one chunk, nothing steady
-            rate = f"{rate:,.0f} env steps/s" if rate else "no steady chunk to time"
+            rate = "no steady chunk to time" if rate is None else f"{rate:,.0f} env steps/s"
             print(f"done: {out_dir} ({summary.get('wall_s')} s, {rate})", flush=True)
             if "stopped_by_signal" in summary:  # the later runs of a sweep do not start
                 print(f"stopped by {summary['stopped_by_signal']} at iteration "

@@ -99,18 +99,27 @@ def test_plan_vision_goes_on_from_a_policy_file(tmp_path):
     (train,) = trains
     args = train.split()
     assert {"experiment=vision_rough", "time_limit_min=4", "ppo.num_envs=3072",
-            f"init_from={policy.resolve()}", "ppo.critic_warmup_iterations=50"} <= set(args)
+            f"init_from={policy.resolve()}", "ppo.critic_warmup_iterations=50",
+            "ppo.init_std=0.5"} <= set(args)  # the file carries its std: init_std unused
 
 
 @pytest.mark.skipif(not CAMPAIGN.exists(), reason="benchmarks/ not in this checkout")
-def test_plan_finish_trains_isaaclab_like_from_the_shipped_file_until_the_lease_ends(tmp_path):
+@pytest.mark.parametrize("init_from", [None, "none"])
+def test_plan_finish_trains_isaaclab_like_from_the_shipped_file_until_the_lease_ends(tmp_path,
+                                                                                      init_from):
     lease_end = int(time.time()) + 1000  # deadline 60 s before; 100 s for compile and packing
+    chosen = {} if init_from is None else {"INIT_FROM": init_from}
     campaign, trains = _dry_campaign(tmp_path, "finish", BENCH_S="0", VBENCH_S="0",
-                                     LEASE_END=str(lease_end))  # fmt: skip
+                                     LEASE_END=str(lease_end), **chosen)  # fmt: skip
     (train,) = trains
     args = set(train.split())
+    assert {"experiment=isaaclab_like", "ppo.num_envs=8192"} <= args
     shipped = campaign / "src" / "catwalk_jax" / "policies" / "isaaclab_like.npz"
-    assert {"experiment=isaaclab_like", "ppo.num_envs=8192", f"init_from={shipped}",
-            "ppo.critic_warmup_iterations=50", "ppo.init_std=0.5"} <= args
+    warm = {f"init_from={shipped}", "ppo.critic_warmup_iterations=50", "ppo.init_std=0.5"}
+    if init_from is None:  # the default: go on from the shipped file
+        assert warm <= args
+    else:  # from scratch: no warm-start argument at all
+        assert not any(a.startswith(("init_from=", "ppo.critic_warmup", "ppo.init_std"))
+                       for a in args)
     minutes = float(next(a for a in args if a.startswith("time_limit_min=")).partition("=")[2])
     assert 13.5 <= minutes <= 14.0  # (1000 - 60 - 100) s, less the seconds the start took
