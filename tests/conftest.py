@@ -3,6 +3,15 @@
 import os
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# LLVM at -O0 for the XLA CPU code the tests compile: their shapes are tiny, so compiling is
+# most of their time, and this halved the suite on 2 cores (882 s -> 476 s, 287 tests, a cold
+# cache). Results agree with the default (level 3) to float32 rounding (two smoke PPO iterations:
+# weights differ by at most 1.6e-6), and the machine code is slower. To test the default
+# build, set the level yourself:
+# XLA_FLAGS=--xla_backend_optimization_level=3 make test.
+if "--xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
 
 import jax  # noqa: E402
 

@@ -138,8 +138,9 @@ def _child() -> None:
 
 @pytest.fixture(scope="module")
 def four_devices() -> dict:
+    devices = f"--xla_force_host_platform_device_count={NUM_DEVICES}"
     env = {**os.environ, "JAX_PLATFORMS": "cpu",
-           "XLA_FLAGS": f"--xla_force_host_platform_device_count={NUM_DEVICES}"}  # fmt: skip
+           "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {devices}".strip()}
     proc = subprocess.run(
         [sys.executable, __file__],
         check=False,
