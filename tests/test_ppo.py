@@ -186,7 +186,7 @@ POINT_MASS_THRESHOLD = 80.0  # of at most 100; zero action scores 19, N(0, 1) ac
 
 
 def test_point_mass_reaching_is_learned_on_cpu():
-    # How fast is the benchmark's business (`python -m catwalk_jax.bench`), not this test's.
+    # Speed is measured, not asserted: `benchmarks/ppo_vs_brax.py` times PPO on this task.
     task = ct.point_mass_task(episode_length=100)
     config = ppo.PPOConfig(
         num_envs=64,
