@@ -25,8 +25,9 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 def _fresh_trace_caches():
     """Each test file traces as a new process would. JAX's trace caches otherwise carry over
     from earlier files, which changes how the lowered module shares its private functions (one
-    `_where` or two): the same smoke train chunk then got a different persistent-cache key in
-    every test order, and `test_bench.py` compiled it again instead of loading the entry that
-    `test_train.py` wrote. With this the two files share one key (a cold suite on 2 cores:
-    435.6 s -> 394.1 s)."""
+    `_where` or two): the same smoke train chunk then got a persistent-cache key that depended on
+    the test order, and `test_bench.py` compiled it again instead of loading the entry that
+    `test_train.py` wrote. With this, the key a file gets in the suite is the key it gets alone,
+    and the two files share one. (Cold suites on 2 cores, one run each: 468 s without, 444 s
+    with; this shared machine's noise is of that size.)"""
     jax.clear_caches()
