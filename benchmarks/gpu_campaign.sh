@@ -14,10 +14,13 @@
 # vision_rough (3072 envs, the paper's ~3000) side by side for ROUGH_MIN / VISION_MIN minutes
 # (default 14 / 13), then the benchmark with brax's PPO and PPO at 16,384 envs alone, then
 # the vision benchmark alone (limits BENCH_S / VBENCH_S seconds, default 330 / 120; 0 skips).
-# PLAN vision: vision_rough alone for VISION_MIN minutes (3072 envs), then the vision benchmark
-# (VBENCH_S=0 skips it; measured alone on an H200 on 2026-12-19). INIT_FROM, as for finish but
-# with no default: the run goes on from it (a policy file's critic warms up first), so that
-# the vision policy, 61-85 minutes of H200 from convergence, gains across leases.
+# PLAN vision: vision_rough alone (3072 envs) for VISION_MIN minutes or, where VISION_MIN is
+# unset and LEASE_END (or $C/deadline) is given, until the deadline worked out as for finish
+# (less 160 s: its compile takes 95-118 s); then the vision benchmark (VBENCH_S; by default
+# 120 s with VISION_MIN, skipped with a deadline; measured alone on an H200 on 2026-12-19).
+# INIT_FROM, as for finish but with no default: the run goes on from it (a policy file's critic
+# warms up first), so that the vision policy, 61-85 minutes of H200 from convergence, gains
+# across leases.
 # PLAN bench (what 2026-12-14's third lease left unmeasured): env at 16,384, our PPO at 4,096,
 # brax's PPO at 4,096 and our PPO at 16,384 (BENCH_S, default 540), then the vision benchmark
 # with PPO at 3,072 envs (VBENCH_S, default 300).
@@ -68,7 +71,7 @@ print(" ".join(m for m in sys.argv[1:] if not found(m)))' $MODULES) || missing="
   # A snapshot made by `git archive` carries its commit in COMMIT (there is no .git there).
   { git rev-parse HEAD 2>/dev/null || cat COMMIT 2>/dev/null; } > $C/commit.txt
   git status --short > $C/git_status.txt 2>/dev/null || true
-  setsid nohup env CAMPAIGN_DIR=$C ROUGH_MIN=${ROUGH_MIN:-14} VISION_MIN=${VISION_MIN:-13} \
+  setsid nohup env CAMPAIGN_DIR=$C ROUGH_MIN=${ROUGH_MIN:-14} VISION_MIN=${VISION_MIN:-} \
     BENCH_S=${BENCH_S:-} VBENCH_S=${VBENCH_S:-} DEADLINE_S=${DEADLINE_S:-1300} \
     LEASE_END=${LEASE_END:-} WARMUP_ITERS=${WARMUP_ITERS:-} INIT_STD=${INIT_STD:-} \
     INIT_FROM=$([ "${INIT_FROM:-none}" = none ] && echo "${INIT_FROM:-}" || realpath "$INIT_FROM") \
@@ -107,6 +110,16 @@ warm_start_args() {  # path (a run folder or policy file; '' or none: from scrat
                         ppo.init_std=${INIT_STD:-0.5})
 }
 
+lease_deadline() {  # -> epoch seconds the runs must have stopped by
+  if [ -e $C/deadline ]; then cat $C/deadline
+  elif [ -n "${LEASE_END:-}" ]; then echo $(( LEASE_END - 60 ))
+  else echo $(( STARTED + ${DEADLINE_S:-1300} )); fi
+}
+
+minutes_until() {  # deadline margin_s -> minutes of training, one decimal
+  awk -v s=$(( $1 - $(date +%s) - $2 )) 'BEGIN { printf "%.1f", s / 60 }'
+}
+
 bench_rough() {  # seconds (0: skip) [ppo batch sizes]; BENCH_ENVS: the raw env batch sizes
   local seconds=$1; shift
   [ "$seconds" = 0 ] && { note "bench blind_rough skipped (0 s)"; return; }
@@ -132,11 +145,9 @@ elif [ $PLAN = bench ]; then
 elif [ $PLAN = finish ] || [ $PLAN = pair ]; then
   [ $PLAN = finish ] && BENCH_ENVS=16384 bench_rough ${BENCH_S:-480} 4096 16384
   VBENCH_S=${VBENCH_S:-0}
-  if [ -e $C/deadline ]; then deadline=$(cat $C/deadline)
-  elif [ -n "${LEASE_END:-}" ]; then deadline=$(( LEASE_END - 60 ))
-  else deadline=$(( STARTED + ${DEADLINE_S:-1300} )); fi
+  deadline=$(lease_deadline)
   # 100 s: the compile (~60 s), the overrun past the time limit (~30 s), packing the results
-  minutes=$(awk -v s=$(( deadline - $(date +%s) - 100 )) 'BEGIN { printf "%.1f", s / 60 }')
+  minutes=$(minutes_until $deadline 100)
   note "deadline $deadline: $minutes min of training (plan $PLAN)"
   if ! awk -v m=$minutes 'BEGIN { exit !(m >= 3) }'; then :
   elif [ $PLAN = finish ]; then
@@ -152,8 +163,15 @@ elif [ $PLAN = finish ] || [ $PLAN = pair ]; then
   fi
 elif [ $PLAN = vision ]; then  # VISION_MIN=0: the benchmark alone
   warm_start_args "${INIT_FROM:-}"  # e.g. the shipped vision_rough.npz; none by default
-  [ "${VISION_MIN:-13}" != 0 ] && train vision_rough ${VISION_MIN:-13} 0.85 ppo.num_envs=3072 \
-    "${warm[@]}"
+  minutes=${VISION_MIN:-13}
+  if [ -z "${VISION_MIN:-}" ] && { [ -e $C/deadline ] || [ -n "${LEASE_END:-}" ]; }; then
+    deadline=$(lease_deadline)
+    minutes=$(minutes_until $deadline 160)
+    VBENCH_S=${VBENCH_S:-0}
+    note "deadline $deadline: $minutes min of training (plan vision)"
+    awk -v m=$minutes 'BEGIN { exit !(m >= 3) }' || minutes=0
+  fi
+  [ "$minutes" != 0 ] && train vision_rough $minutes 0.85 ppo.num_envs=3072 "${warm[@]}"
 elif [ $PLAN = rough20 ]; then
   train blind_rough 18 0.85 ppo.num_envs=8192
   bench_rough 420

@@ -4,7 +4,9 @@ A campaign run folder (`benchmarks/gpu_campaign.sh`, packed by `gpu_collect.sh`)
 `policy.npz`, `config.yaml` and `summary.json`. This writes `NAME.npz` (the header gains the
 commit the campaign ran and a `training` record: command, card, wall time, throughput and the
 final training figures) and `NAME.yaml` (the resolved config), and refuses to overwrite either
-without --overwrite.
+without --overwrite. A run warm-started from a shipped file (`init_from=NAME.npz`) names it with
+--continued-from: the new record keeps the old one (its commit and training record) under
+`continued_from`, and `total_wall_s` and `total_env_steps` add up the whole chain.
 
     python benchmarks/ship_policy.py /tmp/res/runs/blind_rough --name blind_rough \
         --commit d4a7b6b --command "python -m catwalk_jax.train experiment=blind_rough ..." \
@@ -56,8 +58,22 @@ def training_record(summary: dict, command: str, shared_with: list[str], date: s
     return record
 
 
+def chain_record(record: dict, previous_meta: dict) -> dict:
+    """`record` continued from a policy whose header is `previous_meta`: the earlier training
+    nests under `continued_from`, and the totals cover every run of the chain."""
+    earlier = previous_meta.get("training")
+    if not earlier:
+        raise ShipError("the --continued-from file has no training record to continue")
+    earlier = {"commit": previous_meta.get("commit"), **earlier}
+    totals = {key: (record.get(key) or 0) + (earlier.get(f"total_{key}", earlier.get(key)) or 0)
+              for key in ("wall_s", "env_steps")}
+    return {**record, "total_wall_s": round(totals["wall_s"], 2),
+            "total_env_steps": totals["env_steps"], "continued_from": earlier}
+
+
 def ship(run_dir: pathlib.Path, name: str, commit: str, command: str, shared_with: list[str],
-         date: str, out_dir: pathlib.Path = POLICY_DIR, overwrite: bool = False) -> pathlib.Path:
+         date: str, out_dir: pathlib.Path = POLICY_DIR, overwrite: bool = False,
+         continued_from: pathlib.Path | None = None) -> pathlib.Path:
     sources = {f: run_dir / f for f in ("policy.npz", "config.yaml", "summary.json")}
     missing = [str(p) for p in sources.values() if not p.is_file()]
     if missing:
@@ -70,11 +86,19 @@ def ship(run_dir: pathlib.Path, name: str, commit: str, command: str, shared_wit
         meta = deploy.read_meta(str(sources["policy.npz"]))
     except deploy.PolicyFileError as err:
         raise ShipError(str(err)) from None
+    previous = None
+    if continued_from is not None:
+        try:
+            previous = deploy.read_meta(str(continued_from))
+        except deploy.PolicyFileError as err:
+            raise ShipError(f"--continued-from: {err}") from None
     summary = json.loads(sources["summary.json"].read_text())
     with np.load(sources["policy.npz"]) as f:
         arrays = {k: f[k] for k in f.files}
     meta["commit"] = commit
     meta["training"] = training_record(summary, command, shared_with, date)
+    if previous is not None:
+        meta["training"] = chain_record(meta["training"], previous)
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode("utf-8"), np.uint8)
     out_dir.mkdir(parents=True, exist_ok=True)
     tmp = out_dir / f".{name}.npz.tmp.npz"
@@ -94,10 +118,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--date", default=datetime.date.today().isoformat())
     parser.add_argument("--out-dir", type=pathlib.Path, default=POLICY_DIR)
     parser.add_argument("--overwrite", action="store_true")
+    parser.add_argument("--continued-from", type=pathlib.Path, default=None,
+                        help="the policy file the run was warm-started from (init_from=)")
     args = parser.parse_args(argv)
     try:
         path = ship(args.run_dir, args.name, args.commit, args.command, args.shared_with,
-                    args.date, args.out_dir, args.overwrite)
+                    args.date, args.out_dir, args.overwrite, args.continued_from)
     except ShipError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -123,3 +123,23 @@ def test_plan_finish_trains_isaaclab_like_from_the_shipped_file_until_the_lease_
                        for a in args)
     minutes = float(next(a for a in args if a.startswith("time_limit_min=")).partition("=")[2])
     assert 13.5 <= minutes <= 14.0  # (1000 - 60 - 100) s, less the seconds the start took
+
+
+@pytest.mark.skipif(not CAMPAIGN.exists(), reason="benchmarks/ not in this checkout")
+@pytest.mark.parametrize("lease_s, expect_train", [(1000, True), (350, False)])
+def test_plan_vision_without_minutes_trains_until_the_lease_ends(tmp_path, lease_s,
+                                                                   expect_train):
+    policy = CAMPAIGN.parents[1] / "catwalk_jax" / "policies" / "vision_rough.npz"
+    campaign, trains = _dry_campaign(tmp_path, "vision", INIT_FROM=str(policy),
+                                     LEASE_END=str(int(time.time()) + lease_s))  # fmt: skip
+    calls = (tmp_path / "python3_calls").read_text()
+    assert "-m catwalk_jax.bench" not in calls  # a deadline skips the benchmark by default
+    if not expect_train:  # (350 - 60 - 160) s is under the 3 minutes worth a compile
+        assert trains == []
+        return
+    (train,) = trains
+    args = set(train.split())
+    assert {"experiment=vision_rough", f"init_from={policy.resolve()}"} <= args
+    minutes = float(next(a for a in args if a.startswith("time_limit_min=")).partition("=")[2])
+    assert 12.5 <= minutes <= 13.0  # (1000 - 60 - 160) s, less the seconds the start took
+    assert "min of training (plan vision)" in (campaign / "log.txt").read_text()

@@ -93,3 +93,37 @@ def test_ship_refuses_a_damaged_policy_file_in_one_line(run_dir, tmp_path, capsy
     assert "cannot read policy file" in err and len(err.strip().splitlines()) == 1
     assert not out.exists() or not any(out.iterdir())
 
+
+
+def test_ship_continued_from_keeps_the_earlier_record_and_adds_totals(run_dir, tmp_path):
+    out = tmp_path / "policies"
+    first = [str(run_dir), "--name", "blind_rough", "--commit", "aaa1111", "--command", "first",
+             "--date", "2026-12-15", "--out-dir", str(out)]
+    assert ship_policy.main(first) == 0
+    earlier = tmp_path / "earlier.npz"
+    shutil.copyfile(out / "blind_rough.npz", earlier)
+    second = [str(run_dir), "--name", "blind_rough", "--commit", "bbb2222", "--command", "second",
+              "--out-dir", str(out), "--overwrite", "--continued-from", str(earlier)]
+    assert ship_policy.main(second) == 0
+    assert ship_policy.main([*second[:-1], str(out / "blind_rough.npz")]) == 0  # a third run
+    training = deploy.read_meta(str(out / "blind_rough.npz"))["training"]
+    assert training["command"] == "second"
+    assert training["continued_from"]["command"] == "second"
+    assert training["continued_from"]["continued_from"]["commit"] == "aaa1111"
+    assert training["continued_from"]["continued_from"]["command"] == "first"
+    assert training["total_wall_s"] == pytest.approx(3 * 725.8)
+    assert training["total_env_steps"] == 3 * 206438400
+
+
+def test_ship_continued_from_a_bad_file_is_one_line_and_writes_nothing(run_dir, tmp_path,
+                                                                        capsys):
+    out = tmp_path / "policies"
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a policy")
+    code = ship_policy.main([str(run_dir), "--name", "blind_rough", "--commit", "c",
+                             "--command", "x", "--out-dir", str(out), "--continued-from",
+                             str(bad)])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: --continued-from:") and str(bad) in err
+    assert not (out / "blind_rough.npz").exists()

@@ -6,10 +6,10 @@ iterations: 100000
 chunk_iterations: 25
 checkpoint_every: 0
 export_every: 100
-time_limit_min: 25.8
+time_limit_min: 18.0
 out_dir: /tmp/campaign/runs/isaaclab_like
 resume: ''
-init_from: ''
+init_from: /tmp/campaign/src/catwalk_jax/policies/isaaclab_like.npz
 progress: false
 tensorboard: false
 evaluate: false
@@ -151,7 +151,7 @@ ppo:
   - 256
   - 128
   activation: elu
-  init_std: 1.0
+  init_std: 0.5
   std_mode: log
   lr_schedule: adaptive
   normalize_policy_obs: true
@@ -162,6 +162,7 @@ ppo:
   advantage_per_minibatch: false
   clip_value_loss: true
   shuffle_minibatches: true
+  critic_warmup_iterations: 50
   vision: null
 hyper:
   learning_rate: 0.001
