@@ -243,11 +243,12 @@ def _main(args, capsys):
 
 
 @pytest.mark.parametrize("bad, needle", [
-    (["protocol=gallop"], "allowed: elegance, compare"),
+    (["protocol=gallop"], "not one of elegance, compare"),
     (["episodes=0"], "episodes='0'"),
     (["episodes=two"], "episodes='two'"),
     (["speed=2"], "unknown key 'speed'"),
-    (["NOPOLICY"], "no policy given"),
+    (["NOPOLICY"], "policy= is required"),
+    (["name="], "name= is empty"),
     (["policy=/no/such/seed.npz"], "/no/such/seed.npz"),
     (["baseline=/no/such/base.npz"], "/no/such/base.npz"),
     (["overwrite=maybe"], "overwrite='maybe'"),
@@ -263,6 +264,15 @@ def test_bad_input_exits_2_with_one_line_and_creates_nothing(tmp_path, capsys, b
     assert rc == 2, err
     assert err.startswith("error: ") and "\n" not in err and needle in err, err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("protocol, keys", [("elegance", ("policy", "episodes", "baseline")),
+                                            ("compare", ("first scorecard.json", "second scorecard"))])  # fmt: skip
+def test_help_of_a_protocol_lists_its_keys(capsys, protocol, keys):
+    rc, err, out = _main([f"protocol={protocol}", "-h"], capsys)
+    assert rc == 0 and not err
+    assert all(k in out for k in keys), out
+    assert "overwrite" in out if protocol == "elegance" else "overwrite" not in out
 
 
 def test_a_non_empty_out_is_kept_without_overwrite(tmp_path, capsys):
@@ -283,7 +293,7 @@ def test_compare_reports_claims_and_rejects_bad_files(tmp_path, capsys):
     rc, err, out = _main(["protocol=compare", f"a={a}", f"b={b}"], capsys)
     assert rc == 0, err
     assert "| cot | all | 1.000 | 2.000 | -1.000 | 0.100 | claim |" in out
-    for bad, needle in (([f"a={a}"], "needs b="), ([f"a={a}", f"b={tmp_path}/x.json"], "x.json"),
+    for bad, needle in (([f"a={a}"], "b= is required"), ([f"a={a}", f"b={b}", "c=1"], "'c'"), ([f"a={a}", f"b={tmp_path}/x.json"], "x.json"),
                         ([f"a={a}", "b=" + str(tmp_path)], "cannot read")):  # fmt: skip
         rc, err, _ = _main(["protocol=compare", *bad], capsys)
         assert rc == 2 and needle in err and "\n" not in err, err

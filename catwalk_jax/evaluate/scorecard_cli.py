@@ -8,7 +8,7 @@ r"""The elegance scorecard's runner and command line (definitions: docs/elegance
 unshaped baseline (default: the shipped blind_flat_baseline.npz) run the fixed protocol
 (`scorecard.Protocol`) in one `evaluate.evaluate` call; out/ gets scorecard.json, .md and .png
 and the md is printed. `protocol=compare`: prints which differences between two scorecards are
-claims. Bad input: one line `error: ...` on stderr, exit 2, nothing created or overwritten.
+claims. `-h` with a protocol prints its keys. Bad input: one line `error: ...` on stderr, exit 2, nothing created or overwritten.
 """
 
 from __future__ import annotations
@@ -17,11 +17,10 @@ import dataclasses
 import json
 import os
 import pathlib
-import sys
 import time
 from typing import Sequence
 
-from catwalk_jax import cli
+from catwalk_jax import cli, cli_parse
 from catwalk_jax.deploy import policy as deploy
 from catwalk_jax.deploy import policy_format
 from catwalk_jax.evaluate import scorecard as sc
@@ -29,8 +28,6 @@ from catwalk_jax.evaluate.runner import EvalError, EvalSettings
 
 PROTOCOLS = ("elegance", "compare")
 DEFAULT_BASELINE = str(pathlib.Path(__file__).parents[1] / "policies" / "blind_flat_baseline.npz")
-_KEYS = {"elegance": ("protocol", "policy", "name", "out", "episodes", "baseline", "overwrite"),
-         "compare": ("protocol", "a", "b")}  # fmt: skip
 
 
 def eval_settings(protocol: sc.Protocol) -> EvalSettings:
@@ -105,60 +102,60 @@ def run_scorecard(
 # Command line.
 
 
-def _pairs(argv: Sequence[str], protocol: str) -> list[tuple[str, str]]:
-    pairs = []
-    for arg in argv:
-        key, sep, value = arg.partition("=")
-        if not sep:
-            raise EvalError(f"argument {arg!r} is not key=value; keys for protocol={protocol}: "
-                            f"{', '.join(_KEYS[protocol])}")  # fmt: skip
-        if key not in _KEYS[protocol]:
-            raise EvalError(f"unknown key {key!r} for protocol={protocol}; keys: "
-                            f"{', '.join(_KEYS[protocol])}")  # fmt: skip
-        pairs.append((key, value))
-    return pairs
+ELEGANCE_SPEC = cli.Spec(
+    "python -m catwalk_jax.evaluate",
+    "The elegance scorecard of one configuration, its training seeds side by side: "
+    "scorecard.json, .md and .png.",
+    keys=(
+        cli.Key("protocol", cli.STR, help="elegance", required=True, choices=PROTOCOLS),
+        cli.Key("policy", cli.STR, help="an exported policy.npz, one per training seed (repeat)",
+                required=True, repeat=True, metavar="FILE"),
+        cli.Key("name", cli.STR, "", "the configuration's name", default_text="first file's"),
+        cli.Key("out", cli.STR, "", "output folder", default_text="runs/scorecard-NAME"),
+        cli.Key("episodes", cli.INT, sc.Protocol.episodes, "episodes per command and policy",
+                range=cli.AT_LEAST_1),
+        cli.Key("baseline", cli.STR, DEFAULT_BASELINE, "the unshaped baseline's policy.npz "
+                "(relative targets)", default_text="blind_flat_baseline.npz"),
+        cli.Key("overwrite", cli.BOOL, False, "allow a non-empty out folder"),
+    ),
+    examples=("protocol=elegance policy=runs/a/seed0.npz policy=runs/a/seed1.npz name=a "
+              "out=runs/card-a",),
+    notes="Definitions and targets: docs/elegance.md.",
+)  # fmt: skip
+
+COMPARE_SPEC = cli.Spec(
+    "python -m catwalk_jax.evaluate",
+    "Which differences between two scorecards exceed the larger seed spread (claims).",
+    keys=(
+        cli.Key("protocol", cli.STR, help="compare", required=True, choices=PROTOCOLS),
+        cli.Key("a", cli.STR, help="the first scorecard.json", required=True, metavar="FILE"),
+        cli.Key("b", cli.STR, help="the second scorecard.json", required=True, metavar="FILE"),
+    ),
+    examples=("protocol=compare a=runs/card-a/scorecard.json b=runs/card-b/scorecard.json",),
+)  # fmt: skip
+
+SPECS = {"elegance": ELEGANCE_SPEC, "compare": COMPARE_SPEC}
 
 
 def protocol_of(argv: Sequence[str]) -> str:
-    """The protocol=NAME argument's name; EvalError when unknown."""
+    """The protocol=NAME argument's name; UsageError when unknown or given twice."""
     values = [a.partition("=")[2] for a in argv if a.startswith("protocol=")]
     if len(values) != 1 or values[0] not in PROTOCOLS:
         shown = values[0] if len(values) == 1 else ",".join(values)
-        raise EvalError(f"protocol={shown!r} is not known; allowed: {', '.join(PROTOCOLS)} "
-                        "(once)")  # fmt: skip
+        raise cli.UsageError(f"protocol={shown!r}: not one of {', '.join(PROTOCOLS)} (once)")
     return values[0]
 
 
 def parse_elegance(argv: Sequence[str]) -> dict:
-    """protocol=elegance arguments -> run_scorecard keyword arguments. Raises EvalError."""
-    kw: dict = {"policies": [], "baseline": DEFAULT_BASELINE, "overwrite": False}
-    episodes = sc.Protocol.episodes
-    for key, value in _pairs(argv, "elegance"):
-        if key == "policy":
-            kw["policies"].append(value)
-        elif key == "episodes":
-            try:
-                episodes = int(value)
-            except ValueError:
-                episodes = None
-            if episodes is None or episodes < 1:
-                raise EvalError(f"episodes={value!r}: expected an integer >= 1 (episodes per "
-                                "command and policy)")  # fmt: skip
-        elif key == "overwrite":
-            try:
-                kw["overwrite"] = cli.BOOL.parse(value)
-            except ValueError:
-                raise EvalError(f"overwrite={value!r}: expected true or false") from None
-        elif key in ("name", "out", "baseline"):
-            if not value:
-                raise EvalError(f"{key}= is empty; give a value")
-            kw["out_dir" if key == "out" else key] = value
-    if not kw["policies"]:
-        raise EvalError("no policy given; pass policy=PATH once per training seed")
-    kw.setdefault("name", pathlib.Path(kw["policies"][0]).stem)
-    kw.setdefault("out_dir", os.path.join("runs", f"scorecard-{kw['name']}"))
-    kw["protocol"] = sc.Protocol(episodes=episodes)
-    return kw
+    """protocol=elegance arguments -> run_scorecard keyword arguments. Raises UsageError."""
+    args = cli_parse.parse(ELEGANCE_SPEC, argv)
+    for key in ("name", "out", "baseline"):
+        if key in args.given and not args[key]:
+            raise cli.UsageError(f"{key}= is empty; give a value")
+    name = args["name"] or pathlib.Path(args["policy"][0]).stem
+    return {"policies": list(args["policy"]), "name": name, "baseline": args["baseline"],
+            "out_dir": args["out"] or os.path.join("runs", f"scorecard-{name}"),
+            "overwrite": args["overwrite"], "protocol": sc.Protocol(episodes=args["episodes"])}
 
 
 def _load_card(path: str) -> dict:
@@ -173,14 +170,11 @@ def _load_card(path: str) -> dict:
 
 
 def compare(argv: Sequence[str]) -> str:
-    """protocol=compare a=PATH b=PATH -> the claims markdown. Raises EvalError."""
+    """protocol=compare a=PATH b=PATH -> the claims markdown. Raises UsageError, EvalError."""
     from catwalk_jax.evaluate import scorecard_report
 
-    paths = dict(_pairs(argv, "compare"))
-    for side in ("a", "b"):
-        if not paths.get(side):
-            raise EvalError(f"protocol=compare needs {side}=PATH/scorecard.json")
-    card_a, card_b = _load_card(paths["a"]), _load_card(paths["b"])
+    args = cli_parse.parse(COMPARE_SPEC, argv)
+    card_a, card_b = _load_card(args["a"]), _load_card(args["b"])
     return scorecard_report.claims_markdown(sc.claims(card_a, card_b), card_a, card_b)
 
 
@@ -190,6 +184,9 @@ def main(argv: Sequence[str]) -> int:
 
     try:
         protocol = protocol_of(argv)
+        if cli_parse.wants_help(argv):
+            print(cli.help_text(SPECS[protocol]))
+            return 0
         if protocol == "compare":
             print(compare(argv))
             return 0
@@ -197,9 +194,8 @@ def main(argv: Sequence[str]) -> int:
         evaluate.enable_compile_cache()
         t0 = time.time()
         card = run_scorecard(**kw)
-    except (EvalError, policy_format.PolicyFileError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return cli.EXIT_USAGE
+    except (cli.UsageError, EvalError, policy_format.PolicyFileError) as err:
+        return cli_parse.fail(err)
     print(scorecard_report.markdown(card))
     print(f"done: {kw['out_dir']} ({time.time() - t0:.1f} s): " + ", ".join(card["files"]))
     return 0
