@@ -8,7 +8,7 @@ point declares a `Spec` and calls `cli_parse.parse`:
 
     SPEC = cli.Spec("python -m catwalk_jax.deploy.export", "Export a run to policy.npz.",
                     keys=(cli.Key("run", cli.STR, help="the run folder", required=True), ...))
-    if cli_parse.wants_help(argv): print(cli.help_text(SPEC)); return 0
+    if cli_parse.print_help(SPEC, argv): return 0
     args = cli_parse.parse(SPEC, argv)    # raises cli.UsageError, one line
     args["run"], args.given, args.groups["terrain"]
 

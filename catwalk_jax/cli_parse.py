@@ -1,6 +1,6 @@
 """Reading a command line against its `cli.Spec`: `parse` turns `key=value` tokens into
 `Parsed` values or raises a one-line `cli.UsageError` (unknown key with a suggestion, bad
-value with what is allowed, missing required key); `wants_help` spots -h/--help and `fail`
+value with what is allowed, missing required key); `print_help` answers -h/--help and `fail`
 prints a mistake as `error: ...` and gives the exit code.
 """
 
@@ -12,7 +12,7 @@ import sys
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from catwalk_jax.cli import EXIT_USAGE, HELP_FLAGS, Group, Key, Spec, UsageError
+from catwalk_jax.cli import EXIT_USAGE, HELP_FLAGS, Group, Key, Spec, UsageError, help_text
 
 
 @dataclasses.dataclass(frozen=True)
@@ -29,6 +29,14 @@ class Parsed:
 
 def wants_help(argv: Sequence[str]) -> bool:
     return any(a in HELP_FLAGS for a in argv)
+
+
+def print_help(spec: Spec, argv: Sequence[str]) -> bool:
+    """Print the spec's help and return True when argv asks for it (-h/--help)."""
+    if wants_help(argv):
+        print(help_text(spec))
+        return True
+    return False
 
 
 def _suggest(name: str, names: Sequence[str]) -> str:

@@ -258,8 +258,7 @@ def run_queue(queue: tq.Queue, states: dict[str, tq.JobState]) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if cli_parse.wants_help(argv):
-        print(cli.help_text(SPEC))
+    if cli_parse.print_help(SPEC, argv):
         return 0
     try:
         args = cli_parse.parse(SPEC, argv)

@@ -117,8 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     from catwalk_jax.training import config as config_lib
 
     argv = list(sys.argv[1:] if argv is None else argv)
-    if cli_parse.wants_help(argv):
-        print(cli.help_text(SPEC))
+    if cli_parse.print_help(SPEC, argv):
         return 0
     try:
         path, meta = export_from_run_dir(**parse_args(argv))

@@ -252,8 +252,7 @@ def _check_paths(npz_path: str, out: str, overwrite: bool) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if cli_parse.wants_help(argv):
-        print(cli.help_text(SPEC))
+    if cli_parse.print_help(SPEC, argv):
         return 0
     try:
         args = cli_parse.parse(SPEC, argv)

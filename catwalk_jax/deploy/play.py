@@ -270,8 +270,7 @@ def _round(x):
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    if cli_parse.wants_help(argv):
-        print(cli.help_text(SPEC))
+    if cli_parse.print_help(SPEC, argv):
         return 0
     try:
         play(parse_args(argv))

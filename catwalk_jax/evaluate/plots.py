@@ -348,8 +348,7 @@ DEMO_SPEC = cli.Spec(
 
 
 def main(argv: Sequence[str]) -> int:
-    if cli_parse.wants_help(argv):
-        print(cli.help_text(DEMO_SPEC))
+    if cli_parse.print_help(DEMO_SPEC, argv):
         return 0
     try:
         args = cli_parse.parse(DEMO_SPEC, argv)

@@ -164,8 +164,7 @@ def write(out: str, result: dict) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if cli_parse.wants_help(argv):
-        print(cli.help_text(SPEC))
+    if cli_parse.print_help(SPEC, argv):
         return 0
     try:
         settings = parse(argv)

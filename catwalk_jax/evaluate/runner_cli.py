@@ -119,8 +119,7 @@ def arguments(argv: Sequence[str]) -> tuple[dict[str, str], str | None, bool, Ev
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if cli_parse.wants_help(argv):
-        print(cli.help_text(SPEC))
+    if cli_parse.print_help(SPEC, argv):
         return 0
     try:
         policies, out, overwrite, settings = arguments(argv)

@@ -184,8 +184,7 @@ def main(argv: Sequence[str]) -> int:
 
     try:
         protocol = protocol_of(argv)
-        if cli_parse.wants_help(argv):
-            print(cli.help_text(SPECS[protocol]))
+        if cli_parse.print_help(SPECS[protocol], argv):
             return 0
         if protocol == "compare":
             print(compare(argv))

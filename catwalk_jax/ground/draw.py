@@ -148,8 +148,7 @@ def draw(terrain: tr.TerrainMap, cfg: tr.TerrainConfig, title: str, out: str) ->
 
 
 def main(argv: list[str]) -> int:
-    if cli_parse.wants_help(argv):
-        print(cli.help_text(_spec()))
+    if cli_parse.print_help(_spec(), argv):
         return 0
     try:
         name, out, seed, overrides = parse_args(argv)
