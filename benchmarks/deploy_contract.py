@@ -30,7 +30,7 @@ DEFAULT_OUT = os.path.join("docs", "deploy.md")
 MODEL_XML = os.path.join(ROOT, "catwalk_jax", "assets", "go1.xml")
 
 # Per observation group: the entries' names, how the env computes it (sensing.base_frame,
-# env._observe) and the EnvConfig.noise field of its training noise (None: noise-free).
+# go1/observation.observe) and the EnvConfig.noise field of its training noise (None: noise-free).
 AXES = ("x", "y", "z")
 GROUPS = {
     "base_lin_vel": (AXES, "R^T v: the base's world linear velocity (MuJoCo free joint "

@@ -28,7 +28,7 @@ from catwalk_jax import env as go1_env
 from catwalk_jax import terrain as terrain_lib
 from catwalk_jax._mjx import mjx
 from catwalk_jax.go1 import build as env_build
-from catwalk_jax.go1 import env_types, sensing
+from catwalk_jax.go1 import env_types, episode, sensing
 
 _RESET_ONE = jax.jit(go1_env.reset)  # compiled once per env, not once per batch size
 
@@ -106,7 +106,7 @@ def queries_rollout(steps: int):
 
 def reset_rollout(steps: int, forward: bool):
     def one(params, state, key):
-        return go1_env._new_episode(params, key, state.level, state.column, forward=forward)
+        return episode.new_episode(params, key, state.level, state.column, forward=forward)
 
     batched = jax.vmap(one, in_axes=(None, 0, 0))
 

@@ -1,4 +1,4 @@
-"""Pure-function MJX Go1 env on heightfield terrain: reset/step, observations, rewards.
+"""Pure-function MJX Go1 env on heightfield terrain: reset, step with auto-reset, bind.
 
 API (single env; batch with `jax.vmap(step, in_axes=(None, 0, 0))`):
 
@@ -13,7 +13,8 @@ and the TerrainMap) plus one static field `static` (shapes, ids, dt, flags); cha
 dynamic value never recompiles. `evaluation_params(params)` switches noise, randomization and
 pushes off without recompiling; `EnvConfig.evaluation()` also removes them statically.
 
-Observations (plain SI units, no obs scales: PPO's empirical normalizer handles scale):
+Observations (go1/observation.py; plain SI units, no obs scales: PPO's empirical normalizer
+handles scale):
   policy [48]: base lin vel (body frame) 3 | base ang vel (body) 3 | gravity in body frame 3 |
                command vx, vy, yaw rate 3 | joint pos - default 12 | joint vel 12 |
                previous action 12; joints in Unitree order (FR, FL, RR, RL x hip, thigh, calf).
@@ -39,12 +40,13 @@ Terminations: trunk or (optionally) thigh contact with the ground from heightmap
 (|qvel| > max_qvel). Truncations (kept apart; PPO bootstraps from final_obs): the time limit
 and leaving the heightfield (base within bounds_margin of its edge, at most half the border).
 
-Auto-reset: a done env gets a fresh episode (spawn, command, randomization; curriculum level
-updated by terrain.update_levels, column kept). `final_obs` keeps the pre-reset observation and
-`signals` describe the step just taken (both before any reset). The in-step reset does not run
-mjx.forward (`EnvConfig.autoreset_forward`): the next mjx.step recomputes everything from
-qpos/qvel, and every observation is a function of qpos/qvel, so only the kinematic fields of a
-just-reset `state.data` are stale (for one step; they still describe the pre-reset state).
+Auto-reset: a done env gets a fresh episode (go1/episode.py: spawn, command, randomization;
+curriculum level updated by terrain.update_levels, column kept). `final_obs` keeps the
+pre-reset observation and `signals` describe the step just taken (both before any reset). The
+in-step reset does not run mjx.forward (`EnvConfig.autoreset_forward`): the next mjx.step
+recomputes everything from qpos/qvel, and every observation is a function of qpos/qvel, so only
+the kinematic fields of a just-reset `state.data` are stale (for one step; they still describe
+the pre-reset state).
 """
 
 from __future__ import annotations
@@ -56,18 +58,13 @@ import jax.numpy as jnp
 
 from catwalk_jax import terrain as terrain_lib
 from catwalk_jax._mjx import mjx
-from catwalk_jax.go1 import commands, physics, sensing
+from catwalk_jax.go1 import commands, episode, observation, physics, sensing
 from catwalk_jax.go1 import randomization as dr_lib
 from catwalk_jax.go1 import rewards as rw
 from catwalk_jax.go1.build import Env
-from catwalk_jax.go1.env_types import (
-    METRIC_FLAGS,
-    POLICY_DIM,
-    EnvParams,
-    EnvState,
-)
+from catwalk_jax.go1.env_types import METRIC_FLAGS, EnvParams, EnvState
 from catwalk_jax.go1.sensing import Signals
-from catwalk_jax.rl.contract import BatchedStep, Observation
+from catwalk_jax.rl.contract import BatchedStep
 from catwalk_jax.vision import depth as depth_lib
 
 
@@ -78,122 +75,7 @@ def body_contacts(params: EnvParams, xpos: jax.Array, xmat: jax.Array) -> jax.Ar
 
 
 # ---------------------------------------------------------------------------------------------
-# Observations.
-
-
-def _observe(params, qpos, qvel, command, last_action, scan_ground, extras, key) -> Observation:
-    """Observation(policy [48] noisy, critic [C] clean, depth [0]) from the physics state."""
-    lin_vel, ang_vel, gravity = sensing.base_frame(qpos, qvel)
-    clean = jnp.concatenate(
-        [
-            lin_vel,  # 3
-            ang_vel,  # 3
-            gravity,  # 3
-            command,  # 3
-            qpos[7:19] - params.default_pose,  # 12
-            qvel[6:18],  # 12
-            last_action,  # 12
-        ]
-    )
-    noise = params.noise_scale * jax.random.uniform(key, (POLICY_DIM,), minval=-1.0, maxval=1.0)
-    lo, hi = params.static.cfg.scan_clip
-    heights = jnp.clip(qpos[2] - scan_ground, lo, hi)  # 187
-    critic = jnp.concatenate([clean, heights] + ([] if extras is None else [extras]))
-    obs = Observation(policy=clean + noise, critic=critic, depth=jnp.zeros((0,)))
-    clip = params.static.cfg.obs_clip
-    return jax.tree.map(lambda x: jnp.clip(jnp.nan_to_num(x), -clip, clip), obs)
-
-
-def _extras(params, contact, clearance, rand: dr_lib.DomainRand):
-    """Privileged critic extras [27], or None when `privileged_extras` is off."""
-    if not params.static.cfg.privileged_extras:
-        return None
-    return jnp.concatenate([contact.astype(jnp.float32), clearance, rand.as_vector()])
-
-
-def _scan(params: EnvParams, qpos: jax.Array) -> jax.Array:
-    """[187] ground z under the yaw-aligned scan grid around the base."""
-    yaw = sensing.quat_to_rpy(qpos[3:7])[2]
-    return terrain_lib.elevation_scan(params.terrain, qpos[:3], yaw)
-
-
-# ---------------------------------------------------------------------------------------------
 # Reset.
-
-
-def _spawn(params: EnvParams, key: jax.Array, origin: jax.Array):
-    """qpos [19], qvel [18] around `origin`: random xy offset and yaw, feet above the ground."""
-    st = params.static
-    key_xy, key_yaw, key_vel = jax.random.split(key, 3)
-    xy = origin[:2] + jax.random.uniform(key_xy, (2,), minval=-1.0, maxval=1.0) * params.spawn_xy
-    yaw = jax.random.uniform(key_yaw, (), minval=-1.0, maxval=1.0) * params.spawn_yaw
-    c, s = jnp.cos(yaw), jnp.sin(yaw)
-    feet = jnp.asarray(st.foot_xy_body) @ jnp.array([[c, s], [-s, c]]) + xy  # [4, 2]
-    ground = jnp.max(terrain_lib.height_at(params.terrain, jnp.concatenate([feet, xy[None]])))
-    z = ground + st.stand_height + st.cfg.spawn_clearance
-    quat = jnp.array([jnp.cos(0.5 * yaw), 0.0, 0.0, jnp.sin(0.5 * yaw)])
-    qpos = jnp.concatenate([jnp.stack([xy[0], xy[1], z]), quat, params.default_pose])
-    base_vel = jax.random.uniform(key_vel, (6,), minval=-1.0, maxval=1.0) * params.init_base_vel
-    return qpos, jnp.concatenate([base_vel, jnp.zeros(12)])
-
-
-def _level_metrics(level: jax.Array, num_levels: int) -> dict[str, jax.Array]:
-    """Mean level, and the share of envs on the upper levels (the top 30 % of rows: 7-9 of
-    0-9), which tells a curriculum that has reached the hard tiles from one spread out."""
-    upper = num_levels - max(1, round(0.3 * num_levels))
-    return {"terrain/level": level.astype(jnp.float32),
-            "terrain/upper_share": (level >= upper).astype(jnp.float32)}
-
-
-def _zero_metrics(level: jax.Array, num_levels: int) -> dict[str, jax.Array]:
-    metrics = {f"reward/{name}": jnp.zeros(()) for name in rw.TERMS}
-    metrics.update({name: jnp.zeros(()) for name in METRIC_FLAGS})
-    metrics.update(_level_metrics(level, num_levels))
-    return metrics
-
-
-def _episode_model(params: EnvParams, rand: dr_lib.DomainRand) -> mjx.Model:
-    st = params.static
-    return dr_lib.apply_to_model(params.model, rand, st.cfg.randomization, st.ids)
-
-
-def _new_episode(params: EnvParams, key, level, column, forward: bool, base=None) -> EnvState:
-    """A fresh episode on tile (level, column): spawn, command, randomization, observation.
-
-    `base` is the mjx.Data to build on (default `params.data0`); only its inputs to the next
-    mjx.step (qpos, qvel, ctrl, warm start, time) are set unless `forward` recomputes the rest.
-    """
-    st = params.static
-    key_spawn, key_cmd, key_dr, key_push, key_obs, key = jax.random.split(key, 6)
-    level, column = jnp.asarray(level, jnp.int32), jnp.asarray(column, jnp.int32)
-    origin = terrain_lib.tile_origin(params.terrain, level, column)
-    qpos, qvel = _spawn(params, key_spawn, origin)
-    rand = dr_lib.sample(key_dr, params.rand)
-    base = params.data0 if base is None else base
-    data = base.replace(
-        qpos=qpos,
-        qvel=qvel,
-        ctrl=params.data0.ctrl,
-        qacc_warmstart=params.data0.qacc_warmstart,
-        time=params.data0.time,
-    )
-    if forward:
-        data = mjx.forward(_episode_model(params, rand), data)
-    command, heading = commands.sample(key_cmd, params)
-    command = commands.steer(params, command, heading, qpos)
-    zeros12, zero_i = jnp.zeros(12), jnp.zeros((), jnp.int32)
-    extras = _extras(params, jnp.zeros(4, bool), jnp.zeros(4), rand)
-    obs = _observe(params, qpos, qvel, command, zeros12, _scan(params, qpos), extras, key_obs)
-    next_push = dr_lib.next_push_step(key_push, zero_i, params.rand, st.cfg.control_dt)
-    return EnvState(
-        data=data, obs=obs, final_obs=obs, reward=jnp.zeros(()),
-        terminated=jnp.zeros((), bool), truncated=jnp.zeros((), bool), command=command,
-        last_action=zeros12, last_last_action=zeros12, feet_air_time=jnp.zeros(4),
-        last_contact=jnp.zeros(4, bool), level=level, column=column, origin=origin,
-        commanded_distance=jnp.zeros(()), step_count=zero_i, next_push=next_push, rand=rand,
-        key=key, metrics=_zero_metrics(level, st.num_levels), signals=Signals.zeros(),
-        heading=heading,
-    )  # fmt: skip
 
 
 def reset(
@@ -217,7 +99,7 @@ def reset(
     if level is None:
         top = jnp.minimum(params.max_init_level, st.num_levels - 1)
         level = jax.random.randint(key_level, (), 0, top + 1)
-    return _with_depth(params, _new_episode(params, key, level, column, forward=True))
+    return _with_depth(params, episode.new_episode(params, key, level, column, forward=True))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -357,13 +239,13 @@ def _step_blind(params: EnvParams, state: EnvState, action: jax.Array) -> EnvSta
             action, state.last_action, state.last_last_action, state.rand.latency_steps
         )
     data, power, tau = _physics(
-        params, _episode_model(params, state.rand), data, applied, state.rand
+        params, episode.episode_model(params, state.rand), data, applied, state.rand
     )
     qpos, qvel = data.qpos, data.qvel
 
     # SENSE: base frame, elevation scan, feet, heightmap contact of the bodies.
     lin_vel, ang_vel, gravity = sensing.base_frame(qpos, qvel)
-    scan_ground = _scan(params, qpos)
+    scan_ground = observation.ground_scan(params, qpos)
     signals = sensing.sense(
         data, params.terrain, st.ids, st.contact_rows, tau, st.foot_radius,
         cfg.foot_contact_tol, cfg.collision_tol,
@@ -388,7 +270,7 @@ def _step_blind(params: EnvParams, state: EnvState, action: jax.Array) -> EnvSta
     terminated, truncated, flags = _endings(params, data, signals, gravity, step_count)
     flags["push"] = pushed
     metrics.update({n: f.astype(jnp.float32) for n, f in flags.items()})
-    metrics.update(_level_metrics(state.level, st.num_levels))
+    metrics.update(episode.level_metrics(state.level, st.num_levels))
 
     # COMMANDS: resampled after the reward, so the next observation shows the new one.
     distance_so_far = state.commanded_distance + jnp.linalg.norm(state.command[:2]) * cfg.control_dt
@@ -403,8 +285,10 @@ def _step_blind(params: EnvParams, state: EnvState, action: jax.Array) -> EnvSta
     air_time = (state.feet_air_time + cfg.control_dt) * ~(signals.foot_contact | state.last_contact)
 
     # OBSERVATION
-    extras = _extras(params, signals.foot_contact, signals.foot_clearance, state.rand)
-    obs = _observe(params, qpos, qvel, command, action, scan_ground, extras, key_obs)
+    extras = observation.critic_extras(
+        params, signals.foot_contact, signals.foot_clearance, state.rand
+    )
+    obs = observation.observe(params, qpos, qvel, command, action, scan_ground, extras, key_obs)
     stepped = state.replace(
         data=data, obs=obs, final_obs=obs, reward=reward, terminated=terminated,
         truncated=truncated, command=command, last_action=action,
@@ -417,7 +301,8 @@ def _step_blind(params: EnvParams, state: EnvState, action: jax.Array) -> EnvSta
     # AUTO-RESET: a fresh episode on the updated level, same column.
     level = _next_level(params, state, qpos, command, distance_so_far, key_level)
     # Built on the stepped data: the select then only touches the fields the reset changed.
-    fresh = _new_episode(params, key_reset, level, state.column, cfg.autoreset_forward, base=data)
+    fresh = episode.new_episode(params, key_reset, level, state.column, cfg.autoreset_forward,
+                                base=data)
     fresh = fresh.replace(
         final_obs=obs,
         reward=reward,

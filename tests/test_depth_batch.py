@@ -16,7 +16,7 @@ from catwalk_jax import env as go1_env
 from catwalk_jax import ppo
 from catwalk_jax import terrain as tr
 from catwalk_jax.go1 import build as env_build
-from catwalk_jax.go1 import env_types
+from catwalk_jax.go1 import env_types, episode
 from catwalk_jax.rl import contract as types
 from catwalk_jax.rl import ppo_config
 from catwalk_jax.vision import depth as dp
@@ -79,7 +79,7 @@ def _start(params, key):
     """[B] new episodes as env.reset makes them but without its mjx.forward (the next step
     recomputes everything from qpos and qvel): compiles in seconds instead of ~20."""
     new = lambda k, level, col: go1_env._with_depth(  # noqa: E731
-        params, go1_env._new_episode(params, k, level, col, forward=False))
+        params, episode.new_episode(params, k, level, col, forward=False))
     cols = jnp.arange(B) % params.static.num_cols
     return jax.vmap(new)(jax.random.split(key, B), jnp.zeros(B, jnp.int32), cols)
 

@@ -15,7 +15,7 @@ import pytest
 from catwalk_jax import env as go1_env
 from catwalk_jax import terrain as terrain_lib
 from catwalk_jax.go1 import build as env_build
-from catwalk_jax.go1 import commands, env_types
+from catwalk_jax.go1 import commands, env_types, episode
 from catwalk_jax.go1 import rewards as rw
 
 B = 4
@@ -265,7 +265,7 @@ def test_other_configs_trace_with_the_right_shapes(env, state0):
 def test_randomization_sets_the_episode_model(env):
     rand = go1_env.dr_lib.sample(jax.random.key(4), env.params.rand)
     ids = env.static.ids
-    model = go1_env._episode_model(env.params, rand)
+    model = episode.episode_model(env.params, rand)
     assert float(model.geom_friction[ids.terrain_geom, 0]) == pytest.approx(float(rand.friction))
     lo, hi = env.cfg.randomization.friction_range
     assert lo <= float(rand.friction) <= hi
@@ -308,7 +308,7 @@ def test_physics_dt_sets_the_model_step_and_the_substep_count(env):
 
 def test_upper_level_share_counts_the_top_30_percent_of_rows(state0):
     levels = jnp.arange(10)
-    share = go1_env._level_metrics(levels, 10)["terrain/upper_share"]
+    share = episode.level_metrics(levels, 10)["terrain/upper_share"]
     assert share.tolist() == [0.0] * 7 + [1.0] * 3
     # 2 levels: only the top row is "upper"; the reset state logs it per env
     np.testing.assert_array_equal(state0.metrics["terrain/upper_share"],
@@ -343,7 +343,7 @@ def test_heading_mode_carries_a_heading_and_is_off_in_evaluation(env):
     assert not cfg.evaluation().commands.heading_command
     other = env_build.make_env(cfg, env.terrain_cfg, jax.random.key(0), terrain_map=env.terrain)
     # The reset's episode start without mjx.forward (which only a compile would make cheap).
-    state = go1_env._new_episode(other.params, jax.random.key(3), 0, 0, forward=False)
+    state = episode.new_episode(other.params, jax.random.key(3), 0, 0, forward=False)
     expected = commands.steer(other.params, state.command, state.heading, state.data.qpos)
     np.testing.assert_allclose(state.command, expected, atol=1e-6)
     out = jax.eval_shape(go1_env.step, other.params, state, jnp.zeros(12))

@@ -20,7 +20,7 @@ from catwalk_jax.deploy import export, play, policy_file, policy_format
 from catwalk_jax.deploy import policy as deploy
 from catwalk_jax.evaluate import jax_policy, report, rollout, runner_cli
 from catwalk_jax.evaluate import runner as evaluate
-from catwalk_jax.go1 import env_types
+from catwalk_jax.go1 import env_types, episode
 from catwalk_jax.rl import losses, ppo_config
 from catwalk_jax.rl import normalization as norm
 from catwalk_jax.rl.contract import Observation
@@ -259,8 +259,8 @@ def test_rollout_agrees_with_numpy_deploy_and_records_the_camera(eyes):
     # env.reset without its mjx.forward (a compile of its own; the step recomputes everything
     # from qpos and qvel): the same key split, spawn and camera.
     episode_key = jax.random.split(jax.random.split(key, EPISODES)[0], 3)[2]
-    state = env_lib._with_depth(params, env_lib._new_episode(params, episode_key, 0, 0,
-                                                             forward=False))  # fmt: skip
+    state = env_lib._with_depth(params, episode.new_episode(params, episode_key, 0, 0,
+                                                            forward=False))  # fmt: skip
     step = jax.jit(env_lib.step)
     numpy_policy = deploy.VisionPolicy.load(eyes["move"])
     h = numpy_policy.initial_state()

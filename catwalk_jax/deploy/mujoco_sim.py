@@ -192,7 +192,7 @@ class Runner:
         self.reset()
 
     def reset(self) -> None:
-        """Spawn on the tile origin as env._spawn does (without its random offset and yaw)."""
+        """Spawn on the tile origin as go1/episode.py spawns (without its random offset and yaw)."""
         st, d, yaw, xy = self.static, self.data, self.yaw, self.scene.origin[:2]
         mujoco.mj_resetData(self.model, d)
         rot = np.array([[math.cos(yaw), math.sin(yaw)], [-math.sin(yaw), math.cos(yaw)]])

@@ -15,9 +15,9 @@ The sim-to-sim check: the policy, trained in MJX, runs in C MuJoCo, whose constr
 heightfield collision are separate implementations. All else is the training env's own
 (rollout.make_eval_env: the policy's EnvConfig without noise, randomization or pushes): Go1
 model, terrain map, spawn rule, sensing (sensing.sense, heightmap body contact), the 48-d
-observation (observation.build_observation on qpos/qvel, as env._observe), one policy call per
-control_dt and the PD law recomputed at every mj_step (0.004 s), with the file's gains, scale and
-clip. The C physics is the accurate one by default (physics=accurate: >= 10 Newton
+observation (observation.build_observation on qpos/qvel, as go1/observation.observe), one
+policy call per control_dt and the PD law recomputed at every mj_step (0.004 s), with the file's
+gains, scale and clip. The C physics is the accurate one by default (physics=accurate: >= 10 Newton
 iterations, where training's MJX takes 1, and 0.5 s standing under PD at the default pose
 before the policy's first step); physics=training gives go1.xml's settings and the 2 cm drop
 start, and is compare_mjx's default so that both simulators start alike. A fall (env._endings'

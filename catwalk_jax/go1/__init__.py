@@ -6,6 +6,8 @@
   commands       velocity and heading commands
   rewards        Table I's reward terms, one small function each
   randomization  per-episode domain randomization and pushes
+  observation    the policy and critic observation vectors from the physics state
+  episode        a fresh episode: spawn pose, command, randomization, first observation
   env_types      EnvConfig (what experiments set), EnvStatic, EnvParams, EnvState
   build          make_env: terrain + model + ids + params -> Env
 """
