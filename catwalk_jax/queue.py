@@ -3,14 +3,14 @@ r"""Run a queue of jobs from a YAML file; run the same command again to continue
     python -m catwalk_jax.queue file=experiments/queues/elegance_ablation.yaml dry_run=true
     python -m catwalk_jax.queue file=experiments/queues/elegance_ablation.yaml
 
-The file format and the skip/resume rules: training/queue.py; a walk-through: docs/gpu.md. Each
-job runs as a subprocess in its own process group, its output appended to OUT/logs/NAME.log; the
-queue prints one line per transition and records it in OUT/queue_state.json. SIGTERM or SIGINT
-to the queue is passed on to the running job as one SIGTERM (a train job saves), the job is
-recorded as interrupted and the queue exits 143 / 130; a second signal is passed on as well (a
-train job then aborts at once). A job past its time limit gets SIGTERM, then SIGKILL after
-kill_grace_s. On Linux a job also gets SIGTERM when the queue process dies, even by SIGKILL, so
-that no job keeps running unrecorded.
+The file format: training/queue_file.py; the skip/resume rules: training/queue.py; a
+walk-through: docs/gpu.md. Each job runs as a subprocess in its own process group, its output
+appended to OUT/logs/NAME.log; the queue prints one line per transition and records it in
+OUT/queue_state.json. SIGTERM or SIGINT to the queue is passed on to the running job as one
+SIGTERM (a train job saves), the job is recorded as interrupted and the queue exits 143 / 130; a
+second signal is passed on as well (a train job then aborts at once). A job past its time limit
+gets SIGTERM, then SIGKILL after kill_grace_s. On Linux a job also gets SIGTERM when the queue
+process dies, even by SIGKILL, so that no job keeps running unrecorded.
 
 Exit codes: 0 every job done; 1 a job failed; 2 a mistake in the command or the queue file (one
 line, nothing created); 75 not finished yet (a train run stopped by its time limit, the deadline,
@@ -30,6 +30,7 @@ from collections.abc import Callable, Sequence
 
 from catwalk_jax import cli, cli_parse
 from catwalk_jax.training import queue as tq
+from catwalk_jax.training import queue_file
 
 EXIT_FAILED = 1
 EXIT_UNFINISHED = 75  # EX_TEMPFAIL: a scheduler's loop runs the queue again
@@ -43,7 +44,7 @@ SPEC = cli.Spec(
         cli.Key("dry_run", cli.BOOL, default=False, aliases=("dry-run",),
                 help="print what each job would do (skip, done, run, resume, restart) and its "
                      "command; runs and creates nothing"),
-        cli.Key("on_failure", cli.STR, default=None, choices=tq.ON_FAILURE,
+        cli.Key("on_failure", cli.STR, default=None, choices=queue_file.ON_FAILURE,
                 default_text="the file's", help="after a failed job: stop the queue, or go on "
                 "with the jobs that do not wait for it (the file's on_failure, default stop)"),
     ),
@@ -135,7 +136,7 @@ def run_process(argv: Sequence[str], log_path: str, header: str, limit_s: float 
     return Outcome(code, timed_out, bool(signals.received))
 
 
-def judge(queue: tq.Queue, job: tq.Job, outcome: Outcome) -> tuple[str, str]:
+def judge(queue: queue_file.Queue, job: queue_file.Job, outcome: Outcome) -> tuple[str, str]:
     """(status, reason) after a job's process ended."""
     code = outcome.exit_code
     if job.kind == "train" and code in (0, 130, 143):
@@ -153,8 +154,8 @@ def judge(queue: tq.Queue, job: tq.Job, outcome: Outcome) -> tuple[str, str]:
     return "failed", f"exit code {code}"
 
 
-def limits(queue: tq.Queue, job: tq.Job, started: float) -> tuple[bool, float | None,
-                                                                   float | None]:
+def limits(queue: queue_file.Queue, job: queue_file.Job,
+           started: float) -> tuple[bool, float | None, float | None]:
     """(may start, the queue's hard limit in seconds, a train job's capped time_limit_min).
     The deadline counts from this invocation's start: each one is a new machine's time."""
     own_s = job.time_limit_min * 60 or None
@@ -170,7 +171,7 @@ def limits(queue: tq.Queue, job: tq.Job, started: float) -> tuple[bool, float | 
     return True, min(own_s or float("inf"), left_min * 60), None
 
 
-def _wait_for_previous(job: tq.Job, state: tq.JobState) -> None:
+def _wait_for_previous(job: queue_file.Job, state: tq.JobState) -> None:
     """A job recorded running whose process still exists (its queue was killed; the job got
     SIGTERM and is saving): wait, so that two processes never write one run folder."""
     path = f"/proc/{state.pid}/cmdline"
@@ -186,7 +187,7 @@ def _wait_for_previous(job: tq.Job, state: tq.JobState) -> None:
         time.sleep(2.0)
 
 
-def run_queue(queue: tq.Queue, states: dict[str, tq.JobState]) -> int:
+def run_queue(queue: queue_file.Queue, states: dict[str, tq.JobState]) -> int:
     """Run every job that is not done, in order; returns the exit code."""
     os.makedirs(os.path.join(queue.out, "logs"), exist_ok=True)
     signals = _Signals()
@@ -262,11 +263,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     try:
         args = cli_parse.parse(SPEC, argv)
-        queue = tq.load_queue(args["file"])
+        queue = queue_file.load_queue(args["file"])
         if args["on_failure"]:
             queue = dataclasses.replace(queue, on_failure=args["on_failure"])
         states = tq.load_state(queue)
-    except (cli.UsageError, tq.QueueError) as err:
+    except (cli.UsageError, queue_file.QueueError) as err:
         return cli_parse.fail(err)
     if args["dry_run"]:
         found = "found" if os.path.exists(tq.state_path(queue)) else "none yet"

@@ -1,5 +1,6 @@
-"""The run queue (catwalk_jax/queue.py, training/queue.py): validation, order, skip and resume
-rules, time limits, signals, the dry run, and one train job stopped and continued end to end.
+"""The run queue (catwalk_jax/queue.py, training/queue_file.py, training/queue.py): validation,
+order, skip and resume rules, time limits, signals, the dry run, and one train job stopped and
+continued end to end.
 
 The jobs are `python -c` one-liners (a second each) except the last test's smoke training."""
 
@@ -15,6 +16,7 @@ import yaml
 
 from catwalk_jax import queue as queue_cli
 from catwalk_jax.training import queue as tq
+from catwalk_jax.training import queue_file
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -94,15 +96,15 @@ def test_bad_command_line_and_unreadable_yaml(tmp_path, capsys):
 
 
 def test_run_order_follows_after_then_file_order():
-    jobs = [tq.Job("c", "command", argv=("x",), after=("b",)),
-            tq.Job("a", "command", argv=("x",)),
-            tq.Job("b", "command", argv=("x",), after=("a",)),
-            tq.Job("d", "command", argv=("x",))]  # fmt: skip
-    assert [j.name for j in tq.run_order(jobs)] == ["a", "b", "c", "d"]
+    jobs = [queue_file.Job("c", "command", argv=("x",), after=("b",)),
+            queue_file.Job("a", "command", argv=("x",)),
+            queue_file.Job("b", "command", argv=("x",), after=("a",)),
+            queue_file.Job("d", "command", argv=("x",))]  # fmt: skip
+    assert [j.name for j in queue_file.run_order(jobs)] == ["a", "b", "c", "d"]
 
 
 def test_train_command_fresh_and_resumed():
-    queue = tq.parse_queue({"out": "runs/q", "jobs": [
+    queue = queue_file.parse_queue({"out": "runs/q", "jobs": [
         {"name": "t", "train": {"seed": 1, "experiment": "smoke", "ppo": {"num_envs": 8},
                                 "hyper.learning_rate": 3e-4, "time_limit_min": 5}}]})
     job = queue.jobs[0]
@@ -242,7 +244,7 @@ def test_dry_run_prints_the_plan_and_creates_nothing(tmp_path):
 
 
 def test_train_decisions_from_the_run_folder(tmp_path):
-    queue = tq.parse_queue({"out": str(tmp_path), "jobs": [
+    queue = queue_file.parse_queue({"out": str(tmp_path), "jobs": [
         {"name": "t", "train": {"experiment": "smoke", "iterations": 10}}]})
     job, folder = queue.jobs[0], tmp_path / "t"
     pending = tq.JobState()
@@ -259,7 +261,7 @@ def test_train_decisions_from_the_run_folder(tmp_path):
     (folder / "summary.json").write_text(json.dumps({**summary, "iterations": 10}))
     assert tq.decide(queue, job, pending).action == "done"  # the limit hit on the last chunk
     (folder / "summary.json").write_text(json.dumps({"iterations": 10}))
-    raised = tq.parse_queue({"out": str(tmp_path), "jobs": [
+    raised = queue_file.parse_queue({"out": str(tmp_path), "jobs": [
         {"name": "t", "train": {"experiment": "smoke", "iterations": 20}}]})
     assert tq.decide(raised, raised.jobs[0], pending) == tq.Decision(
         "resume", "stopped at iteration 10 of 20")  # a raised `iterations` continues the run
@@ -269,8 +271,9 @@ def test_train_decisions_from_the_run_folder(tmp_path):
 
 
 def test_deadline_leaves_jobs_pending_and_caps_train():
-    queue = tq.parse_queue({"out": "o", "deadline_min": 10, "deadline_margin_min": 2, "jobs": [
-        {"name": "t", "train": {"time_limit_min": 30}}, {"name": "c", "command": ["x"]}]})
+    queue = queue_file.parse_queue({"out": "o", "deadline_min": 10, "deadline_margin_min": 2,
+                                    "jobs": [{"name": "t", "train": {"time_limit_min": 30}},
+                                             {"name": "c", "command": ["x"]}]})
     train, other = queue.jobs
     now = time.monotonic()
     assert queue_cli.limits(queue, train, now) == (True, None, pytest.approx(8.0, abs=0.02))

@@ -6,4 +6,6 @@
   warm_start  init_from=: carry a policy (run folder or policy file) into a new run
   runlog      progress bar, TensorBoard and metrics.jsonl
   parallel    data-parallel training over local devices
+  queue       the experiment queue: what each invocation does with each job (queue.py runs it)
+  queue_file  the queue's YAML file: Job, Queue, their validation
 """
