@@ -45,7 +45,7 @@ from brax.envs.base import State as BraxState  # noqa: E402
 from brax.training.agents.ppo import networks as brax_networks  # noqa: E402
 from brax.training.agents.ppo import train as brax_ppo  # noqa: E402
 
-from catwalk_jax import ppo
+from catwalk_jax import networks as nets
 from catwalk_jax.rl import ppo_config
 
 
@@ -64,7 +64,7 @@ class ContractAsBraxEnv(BraxEnv):
     def __init__(self, reset_fn: Callable, step_fn: Callable, action_size: int):
         self._reset_fn, self._step_fn = reset_fn, step_fn
         self._action_size = action_size
-        self._sizes = ppo.env_sizes(reset_fn, action_size)
+        self._sizes = nets.env_sizes(reset_fn, action_size)
 
     def reset(self, rng: jax.Array) -> BraxState:
         inner = jax.vmap(self._reset_fn)(rng)

@@ -35,8 +35,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from catwalk_jax import networks as nets
 from catwalk_jax import ppo
-from catwalk_jax.rl import ppo_config
+from catwalk_jax.rl import actor_critic, ppo_config
 
 
 def make_evaluator(task: ct.Task, num_episodes: int = 256, seed: int = 123):
@@ -75,7 +76,7 @@ def _config(args) -> ppo_config.PPOConfig:
 def run_ours(task, args, evaluate):
     config = _config(args)
     init, train_step = ppo.make_train_step(task.reset, task.step, config, task.action_size)
-    policy = ppo.make_policy(config, ppo.env_sizes(task.reset, task.action_size))
+    policy = actor_critic.make_policy(config, nets.env_sizes(task.reset, task.action_size))
     score = jax.jit(lambda p, n: evaluate(lambda obs: policy(p, n, obs, None, True)))
     chunk = ppo.make_train_chunk(train_step, args.steps_per_chunk)
 

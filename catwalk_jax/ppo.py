@@ -1,8 +1,8 @@
 """Hand-written, env-agnostic PPO with rsl_rl's defaults, as ONE pure, jittable train step.
 
 The learner consumes any env given as single-env `reset_fn(key)` and `step_fn(state, action)`
-(types.py) and vmaps them over `num_envs` itself (or runs the step's own batched form,
-`types.batched_step`). `train_step(train_state)` runs, inside jit:
+(rl/contract.py) and vmaps them over `num_envs` itself (or runs the step's own batched form,
+`contract.batched_step`). `train_step(train_state)` runs, inside jit:
 
     rollout scan [T, B] -> GAE -> SGD epochs x minibatches -> normalizer update -> metrics
 
@@ -31,7 +31,8 @@ Conventions:
     replicated parameters. Without `axis_name` none of this code runs.
 
 The pure pieces the step composes (parameter and rollout records, GAE, the loss, the adaptive
-learning rate) live in losses.py; ppo.compute_gae, ppo.ppo_loss, ... name the same functions.
+learning rate) live in rl/losses.py; the networks a config describes, and the policy function
+that evaluation and export act with (`make_policy`), in rl/actor_critic.py.
 """
 
 from __future__ import annotations
@@ -48,7 +49,8 @@ from catwalk_jax import networks as nets
 from catwalk_jax.rl import losses
 from catwalk_jax.rl import normalization as norm
 from catwalk_jax.rl import symmetry as symmetry_ppo
-from catwalk_jax.rl.contract import Mirror, Observation, ResetFn, StepFn, batched_step
+from catwalk_jax.rl.actor_critic import make_networks
+from catwalk_jax.rl.contract import Mirror, ResetFn, StepFn, batched_step
 from catwalk_jax.rl.losses import (
     ActorCriticParams,
     Metrics,
@@ -56,27 +58,6 @@ from catwalk_jax.rl.losses import (
 )
 from catwalk_jax.rl.ppo_config import PPOConfig, PPOHyper
 from catwalk_jax.vision import networks as nets_vision
-
-# ==========================================================================================
-# NETWORKS (the configs, PPOConfig and PPOHyper, live in ppo_config.py)
-# ==========================================================================================
-
-
-EnvSizes = nets.EnvSizes
-env_sizes = nets.env_sizes
-
-
-def make_networks(config: PPOConfig, sizes: EnvSizes) -> nets.ActorCritic:
-    """The actor-critic that the config describes (the vision one when `config.vision`)."""
-    if config.vision is not None:
-        return nets_vision.make_vision_actor_critic(
-            sizes, config.vision, config.critic_hidden_sizes, config.activation, config.init_std
-        )
-    return nets.make_actor_critic(
-        sizes, config.actor_hidden_sizes, config.critic_hidden_sizes, config.activation,
-        config.init_std, config.std_mode,
-    )  # fmt: skip
-
 
 # ==========================================================================================
 # STATE AND RECORDS
@@ -128,11 +109,11 @@ def make_train_step(
     """Builds `init(key, hyper=None) -> TrainState` and `train_step(state) -> (state, metrics)`.
 
     Args:
-      reset_fn, step_fn: single-env functions of the types.py contract (step auto-resets);
-        a `types.BatchedStep` step_fn's own batched form steps the envs.
+      reset_fn, step_fn: single-env functions of the rl/contract.py contract (step
+        auto-resets); a `contract.BatchedStep` step_fn's own batched form steps the envs.
       config: static settings; validated here. `num_envs` is the global B.
       action_size: A, the length of the action vector `step_fn` expects.
-      networks: an actor-critic to use instead of `make_networks(config, ...)` (e.g. recurrent).
+      networks: an actor-critic to use instead of `actor_critic.make_networks(config, ...)`.
       axis_name: a mesh axis: `train_step` then runs per device inside `jax.shard_map` (see
         parallel.py) on a state whose per-env fields hold B / D envs, and reduces over the
         axis. `init` always builds the global state.
@@ -141,7 +122,7 @@ def make_train_step(
         is logged (rl/symmetry.py). Feed-forward actors only.
     """
     config.validate()
-    sizes = env_sizes(reset_fn, action_size)
+    sizes = nets.env_sizes(reset_fn, action_size)
     networks = networks or make_networks(config, sizes)
     actor, critic = networks.actor, networks.critic
     optimizer = optax.inject_hyperparams(optax.adam)(learning_rate=1e-3)
@@ -390,30 +371,3 @@ def make_train_chunk(
         return jax.lax.scan(lambda s, _: train_step(s), state, None, length=num_steps)
 
     return jax.jit(chunk, donate_argnums=0)
-
-
-# ==========================================================================================
-# POLICY FOR EVALUATION AND EXPORT
-# ==========================================================================================
-
-
-def make_policy(
-    config: PPOConfig, sizes: EnvSizes, networks: nets.ActorCritic | None = None
-) -> Callable[..., jax.Array]:
-    """Builds `policy_fn(params, normalizer, obs, key, deterministic) -> action`.
-
-    `params` is `TrainState.params` or its `.actor`; the normalizer (`TrainState.normalizer`)
-    is applied inside, so (actor params, normalizer) is a complete exported policy. See
-    `networks.act` for the conventions (raw action, static `deterministic`).
-    """
-    actor = (networks or make_networks(config, sizes)).actor
-
-    def policy_fn(params, normalizer, obs: Observation, key, deterministic: bool = False):
-        if nets_vision.is_recurrent(actor):
-            raise NotImplementedError("a recurrent policy needs its carry across steps: drive "
-                                      "actor.init_carry/apply (networks_vision.py) instead")
-        params = params.actor if isinstance(params, ActorCriticParams) else params
-        obs = losses.normalize_obs(config, normalizer, obs)
-        return nets.act(actor, params, obs, key, deterministic)
-
-    return policy_fn

@@ -17,7 +17,6 @@ from policy_files import ACT, CRITIC, OBS, actor_and_stats, export_random, rewri
 
 from catwalk_jax import env as env_lib
 from catwalk_jax import networks as nets
-from catwalk_jax import ppo
 from catwalk_jax import terrain as terrain_lib
 from catwalk_jax.deploy import mujoco_sim, play, policy_format, sim2sim, viewer
 from catwalk_jax.deploy import policy as deploy
@@ -26,8 +25,8 @@ from catwalk_jax.evaluate import gait_events, rollout
 from catwalk_jax.go1 import build as env_build
 from catwalk_jax.go1 import env_types
 from catwalk_jax.go1 import model as go1
+from catwalk_jax.rl import actor_critic, ppo_config
 from catwalk_jax.rl import normalization as norm
-from catwalk_jax.rl import ppo_config
 from catwalk_jax.rl.contract import Observation
 
 SMALL_FLAT = ["terrain.tile_size=2.0", "terrain.platform_size=1.0", "terrain.cell_size=0.1",
@@ -44,7 +43,7 @@ def test_numpy_inference_matches_jax_actor(tmp_path, activation, std_mode, norma
                             std_mode=std_mode, normalize_policy_obs=normalize)  # fmt: skip
     path, _, params, stats = export_random(tmp_path, ppo_cfg)
     policy = deploy.Policy.load(path)
-    policy_fn = ppo.make_policy(ppo_cfg, nets.EnvSizes(OBS, CRITIC, ACT))
+    policy_fn = actor_critic.make_policy(ppo_cfg, nets.EnvSizes(OBS, CRITIC, ACT))
     normalizer = norm.ObsNormalizer(policy=stats, critic=norm.init_stats(CRITIC))
     # Observations a few sigma around the mean (as the normalizer expects them to be); the
     # zero-variance feature then stays within ~1e-3 of its mean.

@@ -11,7 +11,7 @@ import pytest
 
 from catwalk_jax import networks as nets
 from catwalk_jax import ppo
-from catwalk_jax.rl import losses, ppo_config
+from catwalk_jax.rl import actor_critic, losses, ppo_config
 
 TINY = ppo_config.PPOConfig(
     num_envs=16,
@@ -171,7 +171,8 @@ def test_probe_best_action_policy_mean_picks_it():
     # 200 iterations: after 100 the worst grid point still missed by 0.08-0.14 over seeds
     # 0-3 (flax 0.12.8, optax 0.2.9), after 200 by 0.03-0.07, the mean error 0.01-0.02.
     state, _ = _train(task, config, num_chunks=8)
-    policy = jax.jit(ppo.make_policy(config, ppo.env_sizes(task.reset, 2)), static_argnums=4)
+    policy = jax.jit(actor_critic.make_policy(config, nets.env_sizes(task.reset, 2)),
+                     static_argnums=4)
     grid = jnp.stack(jnp.meshgrid(*[jnp.linspace(-0.9, 0.9, 5)] * 2), -1).reshape(-1, 2)
     obs = jax.vmap(task.reset)(jax.random.split(jax.random.PRNGKey(1), 25)).obs
     obs = obs.replace(policy=grid, critic=grid)
@@ -269,12 +270,12 @@ def test_vmapped_seeds_equal_separate_runs(point_mass_step):
 def test_make_policy_applies_normalizer_and_matches_training_distribution(point_mass_step):
     task, config, init, train_step = point_mass_step
     state, _ = ppo.make_train_chunk(train_step, 2)(init(jax.random.PRNGKey(0)))
-    sizes = ppo.env_sizes(task.reset, task.action_size)
+    sizes = nets.env_sizes(task.reset, task.action_size)
     assert (sizes.policy, sizes.critic, sizes.action) == (6, 7, 2)
-    policy = jax.jit(ppo.make_policy(config, sizes), static_argnames="deterministic")
+    policy = jax.jit(actor_critic.make_policy(config, sizes), static_argnames="deterministic")
     obs = state.env_state.obs  # [B, ...]
     mean = policy(state.params.actor, state.normalizer, obs, None, deterministic=True)
-    actor = ppo.make_networks(config, sizes).actor
+    actor = actor_critic.make_networks(config, sizes).actor
     obs_n = obs.replace(
         policy=(obs.policy - state.normalizer.policy.mean) / (state.normalizer.policy.std + 1e-2)
     )

@@ -18,8 +18,8 @@ import control_tasks as ct  # benchmarks/, on the path through conftest.py
 from catwalk_jax import networks as nets
 from catwalk_jax import ppo, train
 from catwalk_jax.go1.symmetry import SignedPermutation
+from catwalk_jax.rl import actor_critic, losses
 from catwalk_jax.rl import contract as types
-from catwalk_jax.rl import losses
 from catwalk_jax.rl import normalization as norm
 from catwalk_jax.rl import symmetry as symmetry_ppo
 from catwalk_jax.training import config as config_lib
@@ -67,7 +67,7 @@ def _run(task, config, mirror, hyper=None, networks=None, iterations=2):
 
 def test_augment_doubles_the_minibatch_and_the_loss_is_finite():
     task = ct.point_mass_task(episode_length=20)
-    networks = ppo.make_networks(TINY, ppo.env_sizes(task.reset, 2))
+    networks = actor_critic.make_networks(TINY, nets.env_sizes(task.reset, 2))
     obs = jax.vmap(task.reset)(jax.random.split(jax.random.PRNGKey(0), 8)).obs
     n = 8
     batch = losses.Transition(
@@ -110,7 +110,7 @@ def test_mirror_loss_is_zero_for_a_symmetric_actor_and_positive_for_a_plain_one(
     task = ct.best_action_task(action_size=2)
     config = dataclasses.replace(TINY, symmetry_augment=augment)
     hyper = ppo.PPOHyper(mirror_loss_coef=0.1)
-    plain = ppo.make_networks(config, ppo.env_sizes(task.reset, 2))
+    plain = actor_critic.make_networks(config, nets.env_sizes(task.reset, 2))
     symmetric = dataclasses.replace(plain, actor=_symmetric_actor(plain.actor, BANDIT_MIRROR))
     _, m_sym = _run(task, config, BANDIT_MIRROR, hyper, symmetric, iterations=3)
     _, m_plain = _run(task, config, BANDIT_MIRROR, hyper, plain, iterations=3)

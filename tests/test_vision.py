@@ -19,7 +19,7 @@ from catwalk_jax import terrain as tr
 from catwalk_jax.go1 import build as env_build
 from catwalk_jax.go1 import env_types
 from catwalk_jax.go1 import model as go1
-from catwalk_jax.rl import ppo_config
+from catwalk_jax.rl import actor_critic, ppo_config
 from catwalk_jax.rl.contract import Observation
 from catwalk_jax.vision import depth as dp
 from catwalk_jax.vision import networks as nv
@@ -217,7 +217,8 @@ def test_encoder_and_actor_shapes():
     x = jnp.ones((5, 7, 12, 16))
     z, _ = latent.init_with_output(jax.random.key(0), x)
     assert z.shape == (5, 7, 32)
-    ac = ppo.make_networks(ppo_config.PPOConfig(critic_hidden_sizes=(16,), vision=TINY_NET), SIZES)
+    ac = actor_critic.make_networks(
+        ppo_config.PPOConfig(critic_hidden_sizes=(16,), vision=TINY_NET), SIZES)
     actor = ac.actor
     assert nv.is_recurrent(actor) and not nv.is_recurrent(nets.make_mlp_actor(12))
     params = actor.init(jax.random.key(0), _obs(jax.random.key(1), ()))
@@ -350,7 +351,7 @@ def test_recurrent_ppo_step_compiles_once_and_replays_the_rollout():
 def test_recurrent_policies_refuse_feed_forward_use():
     # Their export to policy.npz and its numpy/JAX inference: tests/test_vision_export.py.
     config = dataclasses.replace(ppo_config.PPOConfig(), vision=TINY_NET)
-    policy_fn = ppo.make_policy(config, SIZES)
+    policy_fn = actor_critic.make_policy(config, SIZES)
     with pytest.raises(NotImplementedError):
         policy_fn({}, None, _obs(jax.random.key(0), (1,)), None, True)
     with pytest.raises(ValueError, match="divisible"):

@@ -17,10 +17,9 @@ from policy_files import (
 )
 
 from catwalk_jax import networks as nets
-from catwalk_jax import ppo
 from catwalk_jax.deploy import policy as deploy
 from catwalk_jax.go1 import env_types
-from catwalk_jax.rl import losses, ppo_config
+from catwalk_jax.rl import actor_critic, losses, ppo_config
 from catwalk_jax.rl import normalization as norm
 from catwalk_jax.rl.contract import Observation
 from catwalk_jax.training import warm_start
@@ -51,7 +50,7 @@ def test_merged_actor_acts_as_the_file_and_keeps_the_fresh_critic(tmp_path, std_
     start = warm_start.read_policy_file(path, fresh, resolved_stub(ppo_cfg, num_seeds=num_seeds))
     merged = warm_start.merge_policy_file(fresh, start)
 
-    policy_fn = ppo.make_policy(ppo_cfg, nets.EnvSizes(OBS, CRITIC, ACT))
+    policy_fn = actor_critic.make_policy(ppo_cfg, nets.EnvSizes(OBS, CRITIC, ACT))
     rng = np.random.default_rng(0)
     sigma = np.sqrt(np.asarray(stats.var)) + 1e-3  # as test_deploy: near what the stats expect
     obs = (np.asarray(stats.mean) + 2.0 * sigma * rng.standard_normal((64, OBS))).astype(np.float32)

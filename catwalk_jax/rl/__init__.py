@@ -2,6 +2,7 @@
 
   contract       the env <-> learner contract: Observation, reset_fn / step_fn, batched_step
   ppo_config     PPOConfig (static sizes, code paths) apart from PPOHyper (traced values)
+  actor_critic   the networks a PPOConfig describes, and a trained policy's policy_fn
   losses         parameter and rollout records, GAE, the clipped PPO loss
   normalization  empirical observation normalization, x_norm = (x - mu) / (sigma + 1e-2)
 """

@@ -35,11 +35,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from catwalk_jax import env as env_lib
+from catwalk_jax import networks as nets
 from catwalk_jax import ppo
 from catwalk_jax.deploy import policy_file
 from catwalk_jax.go1 import build as env_build
 from catwalk_jax.go1 import symmetry as go1_symmetry
-from catwalk_jax.rl import ppo_config
+from catwalk_jax.rl import actor_critic, ppo_config
 from catwalk_jax.rl import symmetry as rl_symmetry
 from catwalk_jax.training import checkpoint as ckpt
 from catwalk_jax.training import config as config_lib
@@ -96,7 +97,7 @@ def _traced(env_cfg, terrain_cfg, ppo_cfg, seed: int, num_seeds: int,
                                                axis_name=axis_name, mirror=mirror)
     if num_seeds > 1:
         train_step = jax.vmap(train_step)
-    policy_fn = ppo.make_policy(ppo_cfg, ppo.env_sizes(reset_fn, 12))
+    policy_fn = actor_critic.make_policy(ppo_cfg, nets.env_sizes(reset_fn, 12))
     return _Traced(env, init_one, train_step, policy_fn, {})
 
 
