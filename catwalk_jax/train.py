@@ -29,7 +29,7 @@ from typing import Any, NamedTuple
 from catwalk_jax.deploy import policy_format
 from catwalk_jax.training import checkpoint as ckpt
 from catwalk_jax.training import config as config_lib
-from catwalk_jax.training import stopping, trainer, warm_start
+from catwalk_jax.training import run_folder, stopping, trainer, warm_start
 from catwalk_jax.training.config import ConfigError
 
 EXIT_USAGE = 2
@@ -101,7 +101,7 @@ def _plan(overrides: list[str]) -> Plan:
                           f"with a learner checkpoint in "
                           f"{os.path.join(init_from, warm_start.LEARNER_DIR)} (a run saves one "
                           f"at its end and every export_every iterations)")
-    out_dir = resolved.train.out_dir or trainer._default_out_dir(resolved.train.experiment)
+    out_dir = resolved.train.out_dir or run_folder.default_out_dir(resolved.train.experiment)
     raw.out_dir = out_dir
     finished = latest if latest is not None and latest >= resolved.train.iterations else None
     return Plan(resolved, raw, out_dir, bool(resume_dir), finished)

@@ -28,6 +28,7 @@ from catwalk_jax.deploy import policy as deploy
 from catwalk_jax.rl import ppo_config
 from catwalk_jax.training import checkpoint as ckpt
 from catwalk_jax.training import config as config_lib
+from catwalk_jax.training import run_folder
 from catwalk_jax.training import trainer as trainer_lib
 
 SHIPPED = policy_format.shipped_policies(recurrent=True)
@@ -335,7 +336,7 @@ def test_export_cli_and_training_write_npz_and_onnx(run_dir, tmp_path, capsys):
     assert export.main([f"run={root}"]) == 2
     assert "policy.onnx' exists" in capsys.readouterr().err
     assert not (root / "policy.npz").exists()
-    trainer_lib._export(trainer, state, str(tmp_path))  # what train() calls at its end
+    run_folder.write_policy_files(trainer, state, str(tmp_path))  # what train() calls at its end
     assert _same_actions(tmp_path / "policy.npz", tmp_path / "policy.onnx") <= 1e-6
 
 
@@ -352,9 +353,9 @@ def test_without_onnx_the_npz_is_written_with_a_note(run_dir, tmp_path, monkeypa
     assert os.listdir(npz.parent) == ["blind_rough.npz"]
     (npz.parent / "blind_rough.npz").unlink()
     npz.parent.rmdir()
-    trainer_lib._note_once.cache_clear()
-    trainer_lib._export(trainer, state, str(tmp_path))
-    trainer_lib._export(trainer, state, str(tmp_path))
+    run_folder._note_once.cache_clear()
+    run_folder.write_policy_files(trainer, state, str(tmp_path))
+    run_folder.write_policy_files(trainer, state, str(tmp_path))
     notes = [line for line in capsys.readouterr().out.splitlines() if "policy.onnx" in line]
     assert len(notes) == 1 and notes[0].startswith("note: no policy.onnx")
     assert os.listdir(tmp_path) == ["policy.npz"]

@@ -26,6 +26,7 @@ from catwalk_jax.rl import normalization as norm
 from catwalk_jax.rl.contract import Observation
 from catwalk_jax.training import checkpoint as ckpt
 from catwalk_jax.training import config as config_lib
+from catwalk_jax.training import run_folder
 from catwalk_jax.training import trainer as trainer_lib
 from catwalk_jax.vision import depth as dp
 from catwalk_jax.vision import networks as nv
@@ -361,7 +362,7 @@ def test_export_cli_from_a_run_folder(run_dir, tmp_path, capsys):
 
 def test_train_final_export_writes_the_vision_policy(run_dir, tmp_path):
     _, trainer, state = run_dir
-    trainer_lib._export(trainer, state, str(tmp_path))  # what train() calls after the last chunk
+    run_folder.write_policy_files(trainer, state, str(tmp_path))  # train()'s, after the last chunk
     policy = deploy.Policy.load(str(tmp_path / "policy.npz"))
     assert isinstance(policy, deploy.VisionPolicy) and policy.meta["iterations"] == 7
     # A recurrent actor whose params do not fit its config is refused, and nothing written.

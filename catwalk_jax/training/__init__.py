@@ -2,6 +2,7 @@
 
   config      typed configs, experiment files, key=value overrides, sweeps
   trainer     build a Trainer from a resolved config and run it in jitted chunks
+  run_folder  the run folder's own files: out_dir checks, config.yaml, summary.json, policies
   checkpoint  orbax checkpoints of the whole train state, resumable bit for bit
   warm_start  init_from=: carry a policy (run folder or policy file) into a new run
   runlog      progress bar, TensorBoard and metrics.jsonl

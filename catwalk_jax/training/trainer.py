@@ -9,19 +9,19 @@ deploy/export.py and the benchmarks build trainers the same way.
 Each run writes one folder: config.yaml (resolved), metrics.jsonl, tensorboard/, checkpoints/
 (orbax, every `checkpoint_every` iterations and at the end), policy.npz (the exported actor
 with its normalizer, deploy/policy_file.py; policy.onnx beside it when onnx is installed),
-learner/ (the train state without the envs, for
-`init_from`, warm_start.py) and summary.json (these three at the end, and every
-`export_every` iterations, the summary then marked in_progress); with `elegance_every`, also
-policy_elegant.npz, the best of periodic elegance checks (training/elegance.py). Non-finite
-training raises NonFiniteError, keeping the last good checkpoint. SIGINT or SIGTERM (Ctrl-C, a
-scheduler's preemption) stops a run at the end of the chunk in flight: it saves as at a normal
-end and records the signal in the summary; a second one aborts at once.
+learner/ (the train state without the envs, for `init_from`, warm_start.py) and summary.json
+(these three at the end, and every `export_every` iterations, the summary then marked
+in_progress); with `elegance_every`, also policy_elegant.npz, the best of periodic elegance
+checks (training/elegance.py). config.yaml, summary.json and the policy files are written by
+run_folder.py. Non-finite training raises NonFiniteError, keeping the last good checkpoint.
+SIGINT or SIGTERM (Ctrl-C, a scheduler's preemption) stops a run at the end of the chunk in
+flight: it saves as at a normal end and records the signal in the summary; a second one aborts
+at once.
 """
 
 from __future__ import annotations
 
 import functools
-import json
 import math
 import os
 import shlex
@@ -37,14 +37,13 @@ import numpy as np
 from catwalk_jax import env as env_lib
 from catwalk_jax import networks as nets
 from catwalk_jax import ppo
-from catwalk_jax.deploy import policy_file
 from catwalk_jax.go1 import build as env_build
 from catwalk_jax.go1 import symmetry as go1_symmetry
 from catwalk_jax.rl import actor_critic, ppo_config
 from catwalk_jax.rl import symmetry as rl_symmetry
 from catwalk_jax.training import checkpoint as ckpt
 from catwalk_jax.training import config as config_lib
-from catwalk_jax.training import memory, parallel, stopping, warm_start
+from catwalk_jax.training import memory, parallel, run_folder, stopping, warm_start
 from catwalk_jax.training.config import ConfigError
 
 
@@ -134,25 +133,6 @@ def init_compiler_options() -> dict[str, int] | None:
     return {"xla_backend_optimization_level": 0}
 
 
-def _prepare_new_dir(path: str) -> None:
-    if os.path.exists(path) and (not os.path.isdir(path) or os.listdir(path)):
-        raise ConfigError(f"out_dir {path!r} already exists and is not empty; "
-                          f"pick another out_dir or continue it with resume={path}")
-    try:
-        os.makedirs(path, exist_ok=True)
-        probe = os.path.join(path, ".write_test")
-        with open(probe, "w") as f:
-            f.write("ok")
-        os.remove(probe)
-    except OSError as err:
-        raise ConfigError(f"cannot write out_dir {path!r}: {err.strerror or err}") from None
-
-
-def _default_out_dir(experiment: str) -> str:
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    return os.path.join("runs", f"{experiment}-{stamp}")
-
-
 def _host_metrics(metrics: dict) -> dict[str, float]:
     """Stacked [K] or [K, S] device metrics -> one float each (NaN-aware mean)."""
     out = {}
@@ -170,18 +150,6 @@ def _crossed(every: int, iteration: int, k: int) -> bool:
     """Whether the chunk that ended at `iteration` (k train steps) passed a multiple of
     `every` (0: never)."""
     return bool(every) and iteration // every > (iteration - k) // every
-
-
-def _write_atomic(path: str, text: str) -> None:
-    """A kill mid-write leaves the old file or the new one, never half of one."""
-    tmp = os.path.join(os.path.dirname(path), f".{os.path.basename(path)}.tmp")
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
-def _write_summary(out_dir: str, summary: dict) -> None:
-    _write_atomic(os.path.join(out_dir, "summary.json"), json.dumps(summary, indent=1))
 
 
 def _all_finite(state: ppo.TrainState) -> jax.Array:
@@ -225,8 +193,8 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
             f" (dropped {dropped} metrics.jsonl rows logged after that checkpoint)"
             if dropped else ""))
     else:
-        _prepare_new_dir(out_dir)
-        _write_atomic(os.path.join(out_dir, "config.yaml"), config_lib.to_yaml(raw_cfg))
+        run_folder.prepare_new_dir(out_dir)
+        run_folder.write_atomic(os.path.join(out_dir, "config.yaml"), config_lib.to_yaml(raw_cfg))
         state = None
 
     log = runlog.RunLogger(out_dir, cfg.iterations, start_iteration, cfg.progress,
@@ -250,15 +218,15 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
     steady_steps, steady_s = 0, 0.0
 
     def figures() -> dict:
-        return _summary(resolved, state, metrics, wall_s(), compile_s,
-                        steady_steps, steady_s, iteration)
+        return run_folder.summary_figures(resolved, state, metrics, wall_s(), compile_s,
+                                          steady_steps, steady_s, iteration)
 
     def write_outputs(run_summary: dict) -> None:
         """policy.npz, learner/ and summary.json of the state at `iteration`."""
-        _export(trainer, state, out_dir)
+        run_folder.write_policy_files(trainer, state, out_dir)
         # Strip the envs before the device-to-host copy: 97 % of it (blind_rough, 8,192 envs).
         warm_start.save(out_dir, iteration, host(warm_start.learner_part(state)), meta)
-        _write_summary(out_dir, run_summary)
+        run_folder.write_summary(out_dir, run_summary)
 
     selector = _elegance_selector(trainer, out_dir, resume, log.note)  # None: checks off
     if selector is not None:
@@ -336,7 +304,8 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
             if ending:
                 break
             if _crossed(cfg.export_every, iteration, k) and iteration < cfg.iterations:
-                # A run cut short (a preempted or time-limited machine) still leaves a policy and its figures.
+                # A run cut short (a preempted or time-limited machine) still leaves a policy
+                # and its figures.
                 write_outputs({**summary, "in_progress": True, **figures()})
         summary.update(figures())
     except NonFiniteError as err:
@@ -393,38 +362,3 @@ def _mesh(num_devices: int, num_envs: int):
     except ValueError as err:
         raise ConfigError(str(err)) from None
     return mesh if mesh.size > 1 else None
-
-
-def _summary(resolved, state, metrics, wall_s, compile_s, steady_steps, steady_s, iteration):
-    return {
-        "iterations": iteration,
-        "env_steps": iteration * resolved.ppo.batch_size * resolved.train.num_seeds,
-        "wall_s": round(wall_s, 2),
-        "first_chunk_s": round(compile_s, 2),  # compile + the first chunk's run
-        "steady_env_steps_per_s": round(steady_steps / steady_s, 1) if steady_s else None,
-        "device": jax.devices()[0].device_kind,
-        "final_metrics": {k: v for k, v in metrics.items() if math.isfinite(v)},
-    }
-
-
-def _export(trainer: Trainer, state, out_dir: str) -> None:
-    """Write the exported policy next to the run: policy.npz and, when onnx is installed,
-    policy.onnx. An actor policy_file.py cannot write keeps the run (its last checkpoint is
-    saved) with a note on how to export it later."""
-    npz_path = os.path.join(out_dir, "policy.npz")
-    try:
-        policy_file.export_from_train_state(trainer, state, npz_path)
-    except policy_file.RecurrentExportError as err:
-        command = shlex.join(["python", "-m", "catwalk_jax.deploy.export", f"run={out_dir}"])
-        print(f"note: no policy.npz ({str(err).splitlines()[0]}); the checkpoint holds the "
-              f"policy: {command}", flush=True)
-        return
-    _, why_not = policy_file.write_onnx_beside(npz_path)
-    if why_not:
-        _note_once(f"note: no policy.onnx beside policy.npz ({why_not})")
-
-
-@functools.cache
-def _note_once(message: str) -> None:
-    """A note printed once per process (the export runs every export_every iterations)."""
-    print(message, flush=True)
