@@ -1,4 +1,5 @@
-"""Shared test setup: CPU XLA at -O0, a persistent compilation cache, order-independent keys."""
+"""Shared test setup: CPU XLA at -O0 without fusion emitters, a persistent compilation cache,
+order-independent keys."""
 
 import os
 import sys
@@ -12,9 +13,13 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 # weights differ by at most 1.6e-6), and the machine code is slower. To test the default
 # build, set the level yourself:
 # XLA_FLAGS=--xla_backend_optimization_level=3 make test.
-if "--xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (
-        os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
+# XLA:CPU's older elemental emitters instead of its MLIR fusion emitters compile the same
+# programs with about 40 % less CPU time (two smoke-training test files, cold cache: 234 s ->
+# 143 s of CPU); set the flag yourself to test the default.
+for _flag, _value in (("--xla_backend_optimization_level", "0"),
+                      ("--xla_cpu_use_fusion_emitters", "false")):
+    if _flag not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_flag}={_value}".strip()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
