@@ -123,8 +123,11 @@ def test_batched_step_equals_the_per_env_step_through_resets(rollout):
     # Exercised: resets, steps of several passes (more due than CHUNK), of one, of none.
     assert resets >= B and counts.max() > CHUNK and np.any((counts > 0) & (counts <= CHUNK))
     for t, (a, b) in enumerate(zip(rollout["per_env"], rollout["batched"])):
-        np.testing.assert_array_equal(a.obs.depth, b.obs.depth, err_msg=f"step {t}")
-        np.testing.assert_array_equal(a.camera.frames, b.camera.frames, err_msg=f"step {t}")
+        # The same rays in a [B]-batched and a chunked march: XLA may vectorize the two
+        # shapes differently (1 float32 ulp seen with XLA:CPU's elemental emitters); a wrong,
+        # stale or shifted frame is off by millimetres or more.
+        for x, y in ((a.obs.depth, b.obs.depth), (a.camera.frames, b.camera.frames)):
+            np.testing.assert_allclose(x, y, rtol=0, atol=1e-6, err_msg=f"step {t}")
         for x, y in zip(_leaves(a), _leaves(b)):  # everything else, keys included
             np.testing.assert_allclose(x, y, rtol=1e-6, atol=1e-6, err_msg=f"step {t}")
     # The frames do change over the steps: a held-forever camera would not pass this.
