@@ -2,7 +2,8 @@
 observation builder vs the MJX env, and the C MuJoCo play loop.
 
 Recurrent vision actors (CNN + GRU): their export, numpy deploy and evaluation are in
-tests/test_vision_export.py; play refuses them (C MuJoCo has no depth camera).
+tests/test_vision_export.py; their C MuJoCo depth camera and play runs are in
+tests/test_depth_camera.py.
 """
 
 import io

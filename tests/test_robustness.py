@@ -127,13 +127,27 @@ def test_short_sweep_writes_json_and_md_with_the_figures(tmp_path, capsys):
     assert md.strip() in capsys.readouterr().out
 
 
+def test_a_vision_policy_runs_the_sweep_with_its_camera(tmp_path, capsys):
+    """One variant, one command, 0.5 s scored: the recurrent policy walks with its C MuJoCo
+    depth camera (deploy/depth_camera.py)."""
+    from catwalk_jax.evaluate import robustness_cli
+
+    out = tmp_path / "eyes"
+    argv = ["protocol=robustness", "policy=catwalk_jax/policies/vision_rough.npz", f"out={out}",
+            "seconds=0.5", "variants=nominal", "commands=4"]  # fmt: skip
+    assert robustness_cli.main(argv) == 0
+    entry = json.loads((out / "robustness.json").read_text())["policies"]["vision_rough"]
+    cell = entry["cells"]["nominal"]["0.5,0,0.5"]
+    assert cell["falls"] == 0 and 0.2 < cell["base_height_mean"] < 0.4
+    assert cell["track_err_xy"] is not None and "| nominal |" in capsys.readouterr().out
+
+
 @pytest.mark.parametrize("argv, message", [
     (["seconds=0"], "seconds='0': must be > 0"),
     (["speed=3"], "unknown key 'speed'"),
     (["variants=nominal,moon"], "no variant 'moon'"),
     (["commands=7"], "commands='7': must be"),
     (["episodes=0"], "must be >= 1"),
-    (["policy=catwalk_jax/policies/vision_rough.npz"], "recurrent vision policy"),
     (["policy=nowhere.npz"], "no such policy file"),
 ])  # fmt: skip
 def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, argv, message):

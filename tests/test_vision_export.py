@@ -215,12 +215,10 @@ def test_bad_vision_files_raise_one_line_errors(tmp_path, capsys, case, change, 
     assert message in capsys.readouterr().err
 
 
-def test_play_refuses_vision_files_and_blind_files_are_not_vision(tmp_path):
+def test_play_loads_vision_files_and_blind_files_are_not_vision(tmp_path):
     src = str(tmp_path / "eyes.npz")
     _export_vision(src, TINY, CAMERA, perturb=0.0)
-    with pytest.raises(policy_format.PolicyFileError, match="no depth camera") as err:
-        play.load_policy(src)
-    assert "\n" not in str(err.value) and "catwalk_jax.evaluate" in str(err.value)
+    assert isinstance(play.load_policy(src), deploy.VisionPolicy)  # tests/test_depth_camera.py
     with pytest.raises(policy_format.PolicyFileError, match="not a vision_gru one"):
         deploy.VisionPolicy.load(policy_format.shipped_policies()["blind_rough"])
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from catwalk_jax import cli
 from catwalk_jax import terrain as terrain_lib
-from catwalk_jax.deploy import model_variants
+from catwalk_jax.deploy import depth_camera, model_variants
 from catwalk_jax.deploy import viewer as viewer_lib
 from catwalk_jax.deploy.observation import build_observation
 from catwalk_jax.deploy.policy import Policy
@@ -176,6 +176,11 @@ class Runner:
     substep count follows its timestep. Each (re)spawn stands `settle_s` under PD at the
     default pose before the policy acts; actions take effect `latency_steps` control steps
     late. `sensor`: a make_sensor function to share (one compile for many runners).
+
+    A recurrent policy (a VisionPolicy or its ONNX twin) keeps its GRU `state` across control
+    steps, zeros at each (re)spawn; with a camera it reads `camera` (depth_camera.DepthCamera,
+    the scene env's evaluation camera: the header's env_config.depth), whose episode starts
+    when the policy's first step does (after the settling).
     """
 
     def __init__(self, scene: Scene, policy: Policy, yaw: float = 0.0, *,
@@ -189,6 +194,9 @@ class Runner:
         self.delay = model_variants.ActionDelay(latency_steps)
         self.sensor = make_sensor(scene.env) if sensor is None else sensor
         self.foot_of_geom = {g: i for i, g in enumerate(self.static.ids.foot_geoms)}
+        self.recurrent = bool(policy.meta.get("recurrent"))
+        self.camera = make_camera(scene, policy, self.model)
+        self.state = None  # the GRU state of a recurrent policy
         self.reset()
 
     def reset(self) -> None:
@@ -206,6 +214,10 @@ class Runner:
         self.last_action = np.zeros(12)
         self.delay.reset()
         self._settle()
+        if self.recurrent:
+            self.state = self.policy.initial_state()
+        if self.camera is not None:
+            self.camera.reset(d.qpos)
 
     def _settle(self) -> None:
         """settle_s of the PD law holding the default pose (action 0), the policy not called."""
@@ -233,18 +245,29 @@ class Runner:
         """
         pol, d = self.policy, self.data
         obs = observation(pol.meta, d.qpos, d.qvel, command, self.last_action)
-        action = pol.clip_action(pol.act(obs))
+        action = pol.clip_action(self._act(obs))
         target = pol.joint_targets(self.delay.push(action))  # the observation keeps `action`
         for _ in range(self.n_substeps):
             tau = pol.pd_torques(target, d.qpos[7:19], d.qvel[6:18])
             d.ctrl[:] = tau
             mujoco.mj_step(self.model, d)
         self.last_action = action
+        if self.camera is not None:
+            self.camera.step(d.qpos)
         kin = _Kinematics(d.qpos, d.qvel, d.site_xpos, d.xpos, d.xmat.reshape(-1, 3, 3), d.cvel,
                           d.subtree_com)  # fmt: skip
         sig = self.sensor(self.scene.env.terrain, kin, tau, self._foot_forces())
         sig = {k: np.asarray(v) for k, v in dataclasses.asdict(sig).items()}
         return sig, self._fell(sig), self._out_of_bounds()
+
+    def _act(self, obs: np.ndarray) -> np.ndarray:
+        """The policy's action for obs [48]; a recurrent one also reads the camera's frame and
+        carries its state on."""
+        if not self.recurrent:
+            return self.policy.act(obs)
+        frame = None if self.camera is None else self.camera.observed
+        self.state, action = self.policy.step(self.state, obs, frame)
+        return action
 
     def _fell(self, sig: dict) -> bool:
         """env._endings' termination: trunk (thigh) ground contact, tilt, exploding physics."""
@@ -258,6 +281,20 @@ class Runner:
     def _out_of_bounds(self) -> bool:
         (x, y), (x_lo, x_hi, y_lo, y_hi) = self.data.qpos[:2], self.static.bounds
         return bool(x < x_lo or x > x_hi or y < y_lo or y > y_hi)
+
+
+def make_camera(scene: Scene, policy: Policy, model: mujoco.MjModel | None = None):
+    """The depth camera a policy reads in `model` (default the scene's): the scene env's
+    (evaluation) camera on its terrain geom; None for a policy without camera. Raises
+    PlayError when the env's camera does not give the policy's image size."""
+    if not (policy.meta.get("recurrent") and policy.meta.get("use_depth")):
+        return None
+    cfg, shape = scene.env.cfg.depth, tuple(policy.meta["depth_shape"])
+    if cfg is None or tuple(cfg.shape) != shape:
+        raise PlayError(f"the policy reads {shape} depth images, its env's camera gives "
+                        f"{'none' if cfg is None else tuple(cfg.shape)}")  # fmt: skip
+    model = scene.mj_model if model is None else model
+    return depth_camera.DepthCamera(cfg, model, scene.env.static.ids.terrain_geom)
 
 
 def substeps(control_dt: float, timestep: float) -> int:

@@ -24,7 +24,11 @@ start, and is compare_mjx's default so that both simulators start alike. A fall 
 rule) or leaving the field ends an episode; the robot respawns and the run goes on. Outputs in
 `out`: metrics.json (falls, tracking error, gait class shares, every gait.compute_metrics
 scalar; foot contact: normal force > 1 N or sphere within foot_contact_tol of the ground),
-video.mp4, and compare.json with compare_mjx. Viewer keys:
+video.mp4, and compare.json with compare_mjx. A recurrent vision policy keeps its GRU state
+from step to step (zeros at each respawn) and reads the policy's own depth camera
+(env_config.depth without noise or dropout: resolution, field of view, pitch, range, frame rate
+and latency), cast in C MuJoCo with mj_multiRay against the terrain (depth_camera.py); its
+metrics.json adds the camera's rays per frame and cast time. Viewer keys:
 Up/Down vx, PageUp/PageDown vy, Left/Right yaw rate (+-0.1), Home: stop. Bad input: a one-line
 error, exit code 2, before anything is written.
 """
@@ -43,7 +47,7 @@ import numpy as np
 
 from catwalk_jax import cli, cli_parse
 from catwalk_jax import terrain as terrain_lib
-from catwalk_jax.deploy import sim2sim
+from catwalk_jax.deploy import depth_camera, sim2sim
 from catwalk_jax.deploy import viewer as viewer_lib
 from catwalk_jax.deploy.mujoco_sim import (
     DEFAULT_SECONDS,
@@ -75,7 +79,7 @@ SPEC = cli.Spec(
     "vs MJX.",
     keys=(
         cli.Key("policy", cli.STR, help="an exported policy.npz or policy.onnx (48-observation "
-                "Go1 MLP)",
+                "Go1 MLP or recurrent vision policy)",
                 required=True, metavar="FILE"),
         cli.Key("terrain", cli.STR, "flat", "terrain preset", choices=tuple(terrain_lib.PRESETS)),
         cli.Key("seconds", cli.FLOAT, None, "simulated time", range=cli.POSITIVE,
@@ -163,10 +167,7 @@ def load_policy(path: str) -> Policy:
         raise PolicyFileError(f"{path}: no such policy file")
     policy = read_policy_file(path)
     if policy.meta.get("recurrent"):
-        # C MuJoCo cannot render the ray-marched depth camera (depth.py) a vision actor reads.
-        raise PolicyFileError(f"{path}: a recurrent vision policy; play (C MuJoCo) has no depth "
-                              f"camera for it, evaluate it in MJX: python -m catwalk_jax.evaluate "
-                              f"policy={path}")  # fmt: skip
+        depth_camera.header_camera(policy.meta, path)  # the camera it reads: in its header
     if tuple(policy.meta["joint_names"]) != go1.JOINT_NAMES or policy.obs_size != 48:
         raise PolicyFileError(f"{path}: not a 48-observation Go1 policy in Unitree joint order")
     return policy
@@ -248,6 +249,8 @@ def play(cfg: PlayConfig) -> dict:
         "realtime_factor": round(n * dt / result["wall_s"], 2) if result["wall_s"] > 0 else None,
         **sim2sim.summarize(result["steps"], dt, mass, scene.env.cfg.tracking_sigma),
     }  # fmt: skip
+    if runner.camera is not None:
+        metrics["depth_camera"] = _camera_stats(runner.camera, n)
     if cfg.video and not cfg.viewer:
         metrics["video"] = viewer_lib.write_video(out, scene, cfg.command, cfg.video_every,
                                                   result["qpos"], dt)
@@ -262,6 +265,16 @@ def play(cfg: PlayConfig) -> dict:
           f"{metrics['falls']}; track_err_xy {_round(metrics['track_err_xy'])} m/s; gaits: "
           f"{shares or 'none classified'}; wrote {out}", flush=True)
     return metrics
+
+
+def _camera_stats(camera, control_steps: int) -> dict:
+    """The camera's cost: rays and ms per frame, frames and ms per control step."""
+    stats = camera.stats()
+    stats["frames_per_control_step"] = round(stats["frames"] / max(control_steps, 1), 4)
+    stats["ms_per_control_step"] = round(1e3 * camera.render_s / max(control_steps, 1), 4)
+    _say(f"depth camera: {stats['rays_per_frame']} rays per frame, {stats['ms_per_frame']} ms "
+         f"per frame, {stats['ms_per_control_step']} ms per control step")
+    return stats
 
 
 def _round(x):

@@ -224,8 +224,8 @@ def vision_param_shapes(meta: dict) -> dict[str, tuple[int, ...]]:
 
 def shipped_policies(recurrent: bool = False) -> dict[str, str]:
     """{name: path} of the trained policies that ship with the package: the blind MLP ones, and
-    with `recurrent` also the vision ones (they need the depth camera: no C MuJoCo play, and
-    their CPU evaluation is slow, so the flat-ground comparisons leave them out)."""
+    with `recurrent` also the vision ones (they need the depth camera, and their CPU
+    evaluation is slow, so the flat-ground comparisons leave them out)."""
     folder = os.path.join(os.path.dirname(os.path.dirname(__file__)), "policies")
     if not os.path.isdir(folder):
         return {}

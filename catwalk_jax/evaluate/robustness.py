@@ -2,7 +2,8 @@
 
 Each cell is one policy x one `deploy.model_variants.ModelVariant` x one of the elegance
 scorecard's commands (`scorecard.Protocol().commands`), run on its flat tile with
-play's C MuJoCo loop (`mujoco_sim.Runner` on the variant's model, `mujoco_sim.run_loop`).
+play's C MuJoCo loop (`mujoco_sim.Runner` on the variant's model, `mujoco_sim.run_loop`; a
+recurrent vision policy keeps its GRU state and reads its depth camera, deploy/depth_camera.py).
 The first `Protocol.settle_s` of an episode is not scored (the start from standing); falls
 count over the whole episode. Figures of a cell (`cell_figures`) come from `sim2sim.gait_record` and
 `gait.compute_metrics`, plus the stance feet's penetration depth from MuJoCo's contact dist;

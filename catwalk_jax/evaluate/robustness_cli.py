@@ -4,10 +4,11 @@ r"""`python -m catwalk_jax.evaluate protocol=robustness ...`: the robustness swe
         [seconds=20] [episodes=1] [variants=nominal,damping,...] [commands=0,4] [overwrite=true]
 
 Runs every policy x variant (deploy/model_variants.py's ROBUSTNESS_GRID, or `variants=`) x the
-elegance scorecard's commands in C MuJoCo (evaluate/robustness.py), writes out/robustness.json
-and out/robustness.md (one table per policy: a row per variant, the worst cell of each figure
-in bold, then each cell's verdict against issue #38's targets) and prints the md. Bad input:
-one line `error: ...` on stderr, exit 2, nothing created.
+elegance scorecard's commands in C MuJoCo (evaluate/robustness.py; a vision policy with its
+depth camera, deploy/depth_camera.py), writes out/robustness.json and out/robustness.md (one
+table per policy: a row per variant, the worst cell of each figure in bold, then each cell's
+verdict against issue #38's targets) and prints the md. Bad input: one line `error: ...` on
+stderr, exit 2, nothing created.
 """
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ SPEC = cli.Spec(
     "Exported policies in C MuJoCo on Go1 model variants: robustness.json and .md.",
     keys=(
         cli.Key("protocol", cli.STR, help="robustness", required=True, choices=(PROTOCOL,)),
-        cli.Key("policy", cli.STR, help="an exported blind policy.npz (repeat for several)",
+        cli.Key("policy", cli.STR, help="an exported policy.npz, blind or vision (repeat for "
+                "several)",
                 required=True, repeat=True, metavar="FILE"),
         cli.Key("out", cli.STR, os.path.join("runs", "robustness"), "output folder"),
         cli.Key("seconds", cli.FLOAT, rb.DEFAULT_SECONDS, "scored seconds per episode (after "
@@ -48,7 +50,8 @@ SPEC = cli.Spec(
               "protocol=robustness policy=A.npz policy=B.npz variants=nominal,second_model "
               "seconds=10 out=DIR"),
     notes="Targets per cell: no fall, xy tracking error <= 0.06 m/s, yaw-rate error <= 0.06 "
-          "rad/s, swing apex >= 4 cm on every leg. Vision (recurrent) policies are refused. "
+          "rad/s, swing apex >= 4 cm on every leg. A vision (recurrent) policy reads its depth "
+          "camera, cast in C MuJoCo (deploy/depth_camera.py). "
           "Variants: " + ", ".join(v.name for v in mv.ROBUSTNESS_GRID) + ".",
 )  # fmt: skip
 
@@ -65,7 +68,7 @@ def parse(argv: Sequence[str]) -> dict:
     commands = args["commands"] or tuple(range(len(rb.COMMANDS)))
     policies: dict[str, str] = {}
     for path in args["policy"]:
-        play.load_policy(path)  # a bad or vision file fails here
+        play.load_policy(path)  # a bad file fails here
         name = os.path.splitext(os.path.basename(path))[0]
         if name in policies:
             raise cli.UsageError(f"policy={path!r}: a second policy named {name!r}")
