@@ -4,7 +4,8 @@
     python benchmarks/compile_time.py experiment=smoke
     python benchmarks/compile_time.py experiment=blind_rough ppo.num_envs=32
     python benchmarks/compile_time.py experiment=smoke --repeat 2 --constants 5
-    python benchmarks/compile_time.py --xla xla_backend_optimization_level=0
+    python benchmarks/compile_time.py --xla xla_backend_optimization_level=3 \
+        --xla xla_cpu_use_fusion_emitters=True        # XLA:CPU's default build
 
 Builds the trainer as train.py does (trainer.build), makes the chunk of `chunk_iterations`
 train steps (ppo.make_train_chunk) and times `jit(chunk).lower(state)`, `.compile()` and the
@@ -60,7 +61,9 @@ def measure(resolved: config_lib.Resolved, options: dict | None = None, run: boo
     cpu0 = time.process_time()
     lowered = chunk.lower(state)
     t_lower, cpu_lower = time.perf_counter(), time.process_time()
-    compiled = lowered.compile(options or None)
+    # train.py's build (trainer.cpu_compiler_options on CPU), then the --xla options on top.
+    build = {**(trainer_lib.cpu_compiler_options(trainer_lib.CHUNK_LLVM_LEVEL) or {}), **options}
+    compiled = lowered.compile(build or None)
     t_compile, cpu_compile = time.perf_counter(), time.process_time()
     steady_s = float("nan")
     if run:

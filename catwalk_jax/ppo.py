@@ -359,15 +359,17 @@ def make_train_step(
 
 
 def make_train_chunk(
-    train_step: Callable[[TrainState], tuple[TrainState, Metrics]], num_steps: int
+    train_step: Callable[[TrainState], tuple[TrainState, Metrics]], num_steps: int,
+    compiler_options: dict | None = None,
 ) -> Callable[[TrainState], tuple[TrainState, Metrics]]:
     """Jits `num_steps` train steps as one `lax.scan`; metrics come back stacked [num_steps].
 
     The input state is donated: do not reuse it after the call. Pass `jax.vmap(train_step)`
-    to advance a batch of seeds (metrics then [num_steps, S]).
+    to advance a batch of seeds (metrics then [num_steps, S]). `compiler_options`: XLA
+    options of the build (training/trainer.py's on CPU).
     """
 
     def chunk(state: TrainState) -> tuple[TrainState, Metrics]:
         return jax.lax.scan(lambda s, _: train_step(s), state, None, length=num_steps)
 
-    return jax.jit(chunk, donate_argnums=0)
+    return jax.jit(chunk, donate_argnums=0, compiler_options=compiler_options)

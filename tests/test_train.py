@@ -173,14 +173,18 @@ def test_skipped_evaluation_command_keeps_a_spaced_folder_as_one_argument():
     assert f"policy=smoke={out}/policy.npz" in argv and f"out={out}/eval" in argv
 
 
-def test_init_compiler_options_leave_an_explicit_level(monkeypatch):
-    """The init's LLVM -O0 applies on CPU unless XLA_FLAGS sets a level (the suite's -O0)."""
-    monkeypatch.setenv("XLA_FLAGS", "--xla_backend_optimization_level=0")
-    assert trainer_lib.init_compiler_options() is None
-    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+def test_cpu_compiler_options_leave_what_xla_flags_sets(monkeypatch):
+    """The CPU builds' options apply unless XLA_FLAGS sets them (the suite sets both)."""
     cpu = jax.default_backend() == "cpu"
-    expected = {"xla_backend_optimization_level": 0} if cpu else None
-    assert trainer_lib.init_compiler_options() == expected
+    monkeypatch.setenv("XLA_FLAGS", "--xla_backend_optimization_level=0 "
+                                    "--xla_cpu_use_fusion_emitters=false")
+    assert trainer_lib.cpu_compiler_options(1) is None
+    monkeypatch.setenv("XLA_FLAGS", "--xla_backend_optimization_level=2")
+    assert trainer_lib.cpu_compiler_options(1) == (
+        {"xla_cpu_use_fusion_emitters": False} if cpu else None)
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+    expected = {"xla_backend_optimization_level": 1, "xla_cpu_use_fusion_emitters": False}
+    assert trainer_lib.cpu_compiler_options(1) == (expected if cpu else None)
 
 
 def test_an_ignored_signal_stays_ignored(request):

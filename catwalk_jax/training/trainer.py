@@ -113,24 +113,28 @@ def build(resolved: config_lib.Resolved, axis_name: str | None = None) -> Traine
         init = lambda key: init_one(key, hyper)  # noqa: E731
     # One compiled program: run eagerly, the reset dispatches thousands of small ops (over ten
     # minutes for vmapped seeds on a 2-core CPU, where it once stalled for good).
-    init = jax.jit(init, compiler_options=init_compiler_options())
+    init = jax.jit(init, compiler_options=cpu_compiler_options(INIT_LLVM_LEVEL))
     return Trainer(resolved, traced.env, init, traced.train_step, traced.policy_fn,
                    traced.chunks)
 
 
-def init_compiler_options() -> dict[str, int] | None:
-    """On CPU, the init's program built at LLVM -O0, or None (the default build) on other
-    backends or when XLA_FLAGS sets the level itself (the tests' -O0, tests/conftest.py).
+# XLA:CPU builds (docs/results.md, "Compile time"; the demo's chunk on 2 cores): LLVM -O1 with
+# the elemental emitters compiles the chunk in about half the wall time of the default build
+# (-O3, MLIR fusion emitters) and runs it as fast; the init, run once, goes to -O0.
+INIT_LLVM_LEVEL = 0
+CHUNK_LLVM_LEVEL = 2
 
-    The init (MJX's forward for every env) compiles for about as long as the train chunk, most
-    of it LLVM optimizing machine code that runs once. The chunk keeps the default level: at -O0
-    its compile halves but it runs 3x slower (docs/results.md, "Compile time").
-    """
+
+def cpu_compiler_options(llvm_level: int) -> dict[str, int | bool] | None:
+    """XLA options of a CPU program: LLVM at `llvm_level`, elemental emitters; None on other
+    backends. An option that XLA_FLAGS sets itself (the tests' build, tests/conftest.py) is
+    left to it."""
     if jax.default_backend() != "cpu":
         return None
-    if "--xla_backend_optimization_level" in os.environ.get("XLA_FLAGS", ""):
-        return None
-    return {"xla_backend_optimization_level": 0}
+    flags = os.environ.get("XLA_FLAGS", "")
+    options = {"xla_backend_optimization_level": llvm_level,
+               "xla_cpu_use_fusion_emitters": False}  # fmt: skip
+    return {k: v for k, v in options.items() if f"--{k}" not in flags} or None
 
 
 def _host_metrics(metrics: dict) -> dict[str, float]:
@@ -258,7 +262,9 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
             first = (k, mesh) not in trainer.chunks
             if first:
                 trainer.chunks[k, mesh] = (
-                    ppo.make_train_chunk(trainer.train_step, k) if mesh is None else
+                    ppo.make_train_chunk(trainer.train_step, k,
+                                         cpu_compiler_options(CHUNK_LLVM_LEVEL))
+                    if mesh is None else
                     parallel.make_sharded_train_chunk(trainer.train_step, k, mesh, env_axis))
                 log.note(f"compiling the train step (XLA, {k} iterations per chunk) ...")
             t0 = time.time()
