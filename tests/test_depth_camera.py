@@ -11,6 +11,7 @@ import mujoco
 import numpy as np
 import pytest
 from policy_files import rewrite_policy
+from terrain_poses import random_poses
 
 from catwalk_jax import terrain as tr
 from catwalk_jax.deploy import depth_camera as dc
@@ -49,19 +50,6 @@ def _scene(cfg: tr.TerrainConfig):
     return tm, mj_model, go1.model_ids(mj_model).terrain_geom
 
 
-def _poses(tm, rng, n):
-    """[n, 19] qpos over random tiles, 0.2-0.4 m above the ground, tilted, any yaw."""
-    qs = []
-    for _ in range(n):
-        origin = np.asarray(tm.origins[rng.integers(tm.num_levels), rng.integers(tm.num_cols)])
-        xy = origin[:2] + rng.uniform(-1.7, 1.7, 2)
-        z = float(tr.height_at(tm, jnp.asarray(xy))) + rng.uniform(0.2, 0.4)
-        quat = np.zeros(4)
-        mujoco.mju_euler2Quat(quat, rng.uniform([-0.2, -0.3, -np.pi], [0.2, 0.3, np.pi]), "xyz")
-        qs.append(np.concatenate([[xy[0], xy[1], z], quat, go1.DEFAULT_POSE]))
-    return np.asarray(qs, np.float32)
-
-
 def test_c_camera_on_flat_ground_is_analytic_and_matches_jax():
     tm, mj_model, terrain_geom = _scene(tr.preset("flat", num_cols=1, num_levels=1))
     camera = dc.DepthCamera(CAMERA, mj_model, terrain_geom)
@@ -83,7 +71,7 @@ def test_c_camera_agrees_with_jax_on_stairs_and_rough_tiles():
     the rays (sub-step grazes of stair noses and ridges in the JAX march) off by over 1 cm."""
     tm, mj_model, terrain_geom = _scene(STAIRS)
     camera = dc.DepthCamera(CAMERA, mj_model, terrain_geom)
-    qs = _poses(tm, np.random.default_rng(0), 12)
+    qs = random_poses(tm, np.random.default_rng(0), 12)
     ours = np.stack([camera.render(q) for q in qs])
     theirs = np.asarray(jax.jit(jax.vmap(functools.partial(dp.render, CAMERA, tm)))(qs))
     error = np.abs(ours - theirs)
@@ -124,7 +112,7 @@ def test_chunked_window_casts_as_the_whole_heightfield():
     group = np.array([1, 0, 0, 0, 0, 0], np.uint8)
     camera = dc.DepthCamera(CAMERA, mj_model, terrain_geom)
     rays = camera.rays
-    for q in _poses(tm, np.random.default_rng(1), 4):
+    for q in random_poses(tm, np.random.default_rng(1), 4):
         origin, dirs = dc.world_rays(camera.dirs_trunk, q)
         got = rays.cast(origin, dirs)
         want = np.array([mujoco.mj_ray(mj_model, data, origin, d, group, 1, -1, None, None)

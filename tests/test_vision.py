@@ -5,6 +5,7 @@ import dataclasses
 import functools
 
 import control_tasks as ct
+from terrain_poses import random_poses
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -49,19 +50,6 @@ def stairs():
     return tm, mj_model, mujoco.MjData(mj_model), ids
 
 
-def _random_poses(tm, rng, n):
-    """[n, 19] qpos: over random tiles, 0.2-0.4 m above the ground, tilted, any yaw."""
-    qs = []
-    for _ in range(n):
-        origin = np.asarray(tm.origins[rng.integers(tm.num_levels), rng.integers(tm.num_cols)])
-        xy = origin[:2] + rng.uniform(-1.7, 1.7, 2)
-        z = float(tr.height_at(tm, jnp.asarray(xy))) + rng.uniform(0.2, 0.4)
-        quat = np.zeros(4)
-        mujoco.mju_euler2Quat(quat, rng.uniform([-0.2, -0.3, -np.pi], [0.2, 0.3, np.pi]), "xyz")
-        qs.append(np.concatenate([[xy[0], xy[1], z], quat, go1.DEFAULT_POSE]))
-    return np.asarray(qs, np.float32)
-
-
 def _camera(mj_model, data, qpos):
     data.qpos[:] = qpos
     mujoco.mj_kinematics(mj_model, data)
@@ -73,7 +61,7 @@ def _camera(mj_model, data, qpos):
 def test_camera_is_mounted_at_the_go1_front_camera(stairs):
     tm, mj_model, data, _ = stairs
     level = dataclasses.replace(CAMERA, pitch=0.0)
-    for q in _random_poses(tm, np.random.default_rng(1), 5):
+    for q in random_poses(tm, np.random.default_rng(1), 5):
         pos, xmat = _camera(mj_model, data, q)
         origin, rot = dp.camera_pose(jnp.asarray(q))
         np.testing.assert_allclose(origin, pos, atol=1e-5)
@@ -89,7 +77,7 @@ def test_depth_agrees_with_mj_ray_on_stairs_and_rough_tiles(stairs):
     after it) is within 1 cm of mj_ray's; rays mj_ray misses read max_range; at most 3% of
     all rays (sub-step grazes of stair noses and ridges) are off by more than 1 cm."""
     tm, mj_model, data, ids = stairs
-    qs = _random_poses(tm, np.random.default_rng(0), 40)
+    qs = random_poses(tm, np.random.default_rng(0), 40)
     ours = np.asarray(jax.jit(jax.vmap(functools.partial(dp.render, CAMERA, tm)))(qs))
     dirs_trunk, cos = dp.pixel_rays(CAMERA)
     t_min, t_max = CAMERA.min_range / cos, CAMERA.max_range / cos
