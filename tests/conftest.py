@@ -2,6 +2,7 @@
 order-independent keys."""
 
 import os
+import subprocess
 import sys
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
@@ -16,10 +17,26 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 # XLA:CPU's older elemental emitters instead of its MLIR fusion emitters compile the same
 # programs with about 40 % less CPU time (two smoke-training test files, cold cache: 234 s ->
 # 143 s of CPU); set the flag yourself to test the default.
+
+
+def _xla_accepts(flags: str) -> bool:
+    """Whether this jaxlib starts with `flags` in XLA_FLAGS (an unknown flag aborts XLA, and
+    flags come and go between releases): a tiny CPU program in a child process."""
+    env = {**os.environ, "XLA_FLAGS": flags, "JAX_PLATFORMS": "cpu"}
+    probe = "import jax, numpy; jax.jit(lambda x: x + 1)(numpy.ones(2)).block_until_ready()"
+    try:
+        return subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True,
+                              timeout=120).returncode == 0  # fmt: skip
+    except subprocess.TimeoutExpired:
+        return False
+
+
 for _flag, _value in (("--xla_backend_optimization_level", "0"),
                       ("--xla_cpu_use_fusion_emitters", "false")):
-    if _flag not in os.environ.get("XLA_FLAGS", ""):
-        os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_flag}={_value}".strip()
+    _flags = os.environ.get("XLA_FLAGS", "")
+    if _flag not in _flags and (_flag.startswith("--xla_backend") or
+                                _xla_accepts(f"{_flags} {_flag}={_value}".strip())):
+        os.environ["XLA_FLAGS"] = f"{_flags} {_flag}={_value}".strip()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

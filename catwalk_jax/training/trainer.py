@@ -132,9 +132,21 @@ def cpu_compiler_options(llvm_level: int) -> dict[str, int | bool] | None:
     if jax.default_backend() != "cpu":
         return None
     flags = os.environ.get("XLA_FLAGS", "")
-    options = {"xla_backend_optimization_level": llvm_level,
-               "xla_cpu_use_fusion_emitters": False}  # fmt: skip
+    options = {"xla_backend_optimization_level": llvm_level}
+    if _xla_knows("xla_cpu_use_fusion_emitters", False):
+        options["xla_cpu_use_fusion_emitters"] = False
     return {k: v for k, v in options.items() if f"--{k}" not in flags} or None
+
+
+@functools.cache
+def _xla_knows(option: str, value) -> bool:
+    """Whether this jaxlib's XLA accepts a compile option (a tiny program built with it):
+    options come and go between releases, and an unknown one fails the compile."""
+    try:
+        jax.jit(lambda x: x + 1).lower(np.float32(0)).compile({option: value})
+    except Exception:  # noqa: BLE001 - XLA raises its own runtime error types
+        return False
+    return True
 
 
 def _host_metrics(metrics: dict) -> dict[str, float]:
