@@ -1,5 +1,5 @@
-"""Test helpers: policy files of random actors, and copies of a policy file with its header
-or arrays changed (bad-input tests)."""
+"""Test helpers: policy files of random actors, run folders with random checkpoints, and
+copies of a policy file with its header or arrays changed (bad-input tests)."""
 
 import json
 from types import SimpleNamespace
@@ -15,6 +15,9 @@ from catwalk_jax.go1 import env_types
 from catwalk_jax.rl import normalization as norm
 from catwalk_jax.rl import ppo_config
 from catwalk_jax.rl.contract import Observation
+from catwalk_jax.training import checkpoint as ckpt
+from catwalk_jax.training import config as config_lib
+from catwalk_jax.training import trainer as trainer_lib
 
 OBS, CRITIC, ACT = 48, 235, 12
 
@@ -57,6 +60,23 @@ def resolved_stub(ppo_cfg, env_cfg=None, num_seeds=1) -> SimpleNamespace:
     """The parts of a config.Resolved that warm_start.read_policy_file reads."""
     return SimpleNamespace(ppo=ppo_cfg, env=env_cfg or env_types.EnvConfig(),
                            train=SimpleNamespace(num_seeds=num_seeds))  # fmt: skip
+
+
+def random_run_dir(root, overrides: list[str], step: int, seed: int = 0):
+    """A run folder as a GPU run comes back (config.yaml + an orbax checkpoint at `step`) of
+    the config `overrides`, its floats random (non-init) values. Returns (trainer, state)."""
+    raw = config_lib.compose(overrides)
+    resolved = config_lib.resolve(raw)
+    trainer = trainer_lib.build(resolved)
+    abstract = jax.eval_shape(trainer.init, jax.random.PRNGKey(resolved.train.seed))
+    rng = np.random.default_rng(seed)
+    state = jax.tree.map(lambda x: rng.normal(size=x.shape).astype(x.dtype)
+                         if np.issubdtype(x.dtype, np.floating) else np.zeros(x.shape, x.dtype),
+                         abstract)  # fmt: skip
+    state = state.replace(iteration=np.asarray(step, np.int32))
+    ckpt.save(str(root / "checkpoints"), step, state, {"experiment": resolved.train.experiment})
+    (root / "config.yaml").write_text(config_lib.to_yaml(raw))
+    return trainer, state
 
 
 def rewrite_policy(src, dst, meta_change=None, drop=(), arrays_change=None) -> str:

@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 import pytest
 from policy_files import rewrite_policy
-from terrain_poses import random_poses
+from terrain_helpers import random_poses
 
 from catwalk_jax import terrain as tr
 from catwalk_jax.deploy import depth_camera as dc

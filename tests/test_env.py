@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from terrain_helpers import flat_evaluation_params
 
 from catwalk_jax import env as go1_env
 from catwalk_jax import terrain as terrain_lib
@@ -48,10 +49,7 @@ def state0(env):
 @pytest.fixture(scope="module")
 def flat_params(env):
     """Flat ground at z = 0, no noise, randomization or pushes, spawn near the tile centre."""
-    tm = env.terrain
-    flat = tm.replace(heights=jnp.zeros_like(tm.heights), origins=tm.origins.at[..., 2].set(0.0))
-    params = env_build.evaluation_params(env_build.with_terrain(env.params, flat))
-    return params.replace(spawn_xy=jnp.float32(0.2))
+    return flat_evaluation_params(env)
 
 
 def _finite(tree) -> bool:

@@ -6,12 +6,11 @@ import json
 import os
 import sys
 
-import jax
 import mujoco
 import numpy as np
 import onnx
 import pytest
-from policy_files import export_random
+from policy_files import export_random, random_run_dir
 from test_vision_export import CAMERA, ODD, TINY, _export_vision
 
 import catwalk_jax.deploy
@@ -26,10 +25,7 @@ from catwalk_jax.deploy import (
 )
 from catwalk_jax.deploy import policy as deploy
 from catwalk_jax.rl import ppo_config
-from catwalk_jax.training import checkpoint as ckpt
-from catwalk_jax.training import config as config_lib
 from catwalk_jax.training import run_folder
-from catwalk_jax.training import trainer as trainer_lib
 
 SHIPPED = policy_format.shipped_policies(recurrent=True)
 TOLERANCE = 1e-5  # float32 graph vs the float64 numpy runtime, on actions and GRU states
@@ -304,16 +300,7 @@ def test_onnx_export_cli_converts_and_refuses_bad_input(tmp_path, capsys):
 def run_dir(tmp_path_factory):
     """A smoke run folder (MLP actor) whose checkpoint holds random values."""
     root = tmp_path_factory.mktemp("run")
-    raw = config_lib.compose(["experiment=smoke"])
-    trainer = trainer_lib.build(config_lib.resolve(raw))
-    abstract = jax.eval_shape(trainer.init, jax.random.PRNGKey(0))
-    rng = np.random.default_rng(5)
-    state = jax.tree.map(lambda x: rng.normal(size=x.shape).astype(x.dtype)
-                         if np.issubdtype(x.dtype, np.floating) else np.zeros(x.shape, x.dtype),
-                         abstract)  # fmt: skip
-    state = state.replace(iteration=np.asarray(3, np.int32))
-    ckpt.save(str(root / "checkpoints"), 3, state, {"experiment": "smoke"})
-    (root / "config.yaml").write_text(config_lib.to_yaml(raw))
+    trainer, state = random_run_dir(root, ["experiment=smoke"], step=3, seed=5)
     return root, trainer, state
 
 

@@ -13,6 +13,7 @@ import jax.extend.core as jax_core
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from terrain_helpers import flat_evaluation_params
 
 from catwalk_jax import env as go1_env
 from catwalk_jax import terrain as terrain_lib
@@ -69,10 +70,7 @@ def env(tcfg):
 @pytest.fixture(scope="module")
 def flat_eval(env):
     """Flat ground, the nominal robot (evaluation_params), spawn near the tile centre."""
-    tm = env.terrain
-    flat = tm.replace(heights=jnp.zeros_like(tm.heights), origins=tm.origins.at[..., 2].set(0.0))
-    params = env_build.evaluation_params(env_build.with_terrain(env.params, flat))
-    return params.replace(spawn_xy=jnp.float32(0.2))
+    return flat_evaluation_params(env)
 
 
 def _changed_fields(model: mjx.Model, other: mjx.Model) -> set[str]:

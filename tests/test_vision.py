@@ -5,7 +5,7 @@ import dataclasses
 import functools
 
 import control_tasks as ct
-from terrain_poses import random_poses
+from terrain_helpers import random_poses
 import jax
 import jax.numpy as jnp
 import mujoco

@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from policy_files import params_only_state, resolved_stub, rewrite_policy
+from policy_files import params_only_state, random_run_dir, resolved_stub, rewrite_policy
 
 from catwalk_jax import env as env_lib
 from catwalk_jax.deploy import export, play, policy_file, policy_format
@@ -24,10 +24,7 @@ from catwalk_jax.go1 import env_types, episode
 from catwalk_jax.rl import losses, ppo_config
 from catwalk_jax.rl import normalization as norm
 from catwalk_jax.rl.contract import Observation
-from catwalk_jax.training import checkpoint as ckpt
-from catwalk_jax.training import config as config_lib
 from catwalk_jax.training import run_folder
-from catwalk_jax.training import trainer as trainer_lib
 from catwalk_jax.vision import depth as dp
 from catwalk_jax.vision import networks as nv
 
@@ -306,17 +303,7 @@ def test_evaluate_writes_the_depth_strip_and_the_video_inset(eyes, tmp_path):
 def run_dir(tmp_path_factory):
     """A tiny vision_rough run folder whose checkpoint holds random (non-init) values."""
     root = tmp_path_factory.mktemp("run")
-    raw = config_lib.compose(TINY_RUN)
-    resolved = config_lib.resolve(raw)
-    trainer = trainer_lib.build(resolved)
-    abstract = jax.eval_shape(trainer.init, jax.random.PRNGKey(resolved.train.seed))
-    rng = np.random.default_rng(0)
-    state = jax.tree.map(lambda x: rng.normal(size=x.shape).astype(x.dtype)
-                         if np.issubdtype(x.dtype, np.floating) else np.zeros(x.shape, x.dtype),
-                         abstract)  # fmt: skip
-    state = state.replace(iteration=np.asarray(7, np.int32))
-    ckpt.save(str(root / "checkpoints"), 7, state, {"experiment": "vision_rough"})
-    (root / "config.yaml").write_text(config_lib.to_yaml(raw))
+    trainer, state = random_run_dir(root, TINY_RUN, step=7)
     return root, trainer, state
 
 
