@@ -118,9 +118,10 @@ def build(resolved: config_lib.Resolved, axis_name: str | None = None) -> Traine
                    traced.chunks)
 
 
-# XLA:CPU builds (docs/results.md, "Compile time"; the demo's chunk on 2 cores): LLVM -O1 with
-# the elemental emitters compiles the chunk in about half the wall time of the default build
-# (-O3, MLIR fusion emitters) and runs it as fast; the init, run once, goes to -O0.
+# XLA:CPU builds (docs/results.md, "Compile time"; the demo's chunk on 2 cores): LLVM -O2 with
+# the elemental emitters compiles the chunk in about 0.7 x the time of the default build (-O3,
+# MLIR fusion emitters) and runs it about 14 % slower, a win for the demo's 40 iterations; the
+# init, run once, goes to -O0.
 INIT_LLVM_LEVEL = 0
 CHUNK_LLVM_LEVEL = 2
 
