@@ -252,13 +252,20 @@ def _step_blind(params: EnvParams, state: EnvState, action: jax.Array) -> EnvSta
     )  # fmt: skip
     signals = signals.replace(base_height=jnp.nan_to_num(qpos[2] - jnp.mean(scan_ground)))
 
+    # FEET: contact filtered over two steps, air time since lift-off (legged_gym).
+    contact_filtered = signals.foot_contact | state.last_contact
+    touchdown = (state.feet_air_time > 0.0) & contact_filtered
+    air_time = (state.feet_air_time + cfg.control_dt) * ~contact_filtered
+
     # REWARDS
     inputs = rw.RewardInputs(
         lin_vel=lin_vel, ang_vel=ang_vel, gravity=gravity, command=state.command,
         joint_vel=qvel[6:18], prev_joint_vel=prev_joint_vel, power=power, action=action,
         last_action=state.last_action, last_last_action=state.last_last_action,
         base_height=signals.base_height, collisions=jnp.sum(signals.body_contact, dtype=float),
-        dt=jnp.asarray(cfg.control_dt, jnp.float32),
+        foot_contact=signals.foot_contact, touchdown=touchdown,
+        swing_time=state.feet_air_time + cfg.control_dt, foot_vz=signals.foot_vel[:, 2],
+        foot_clearance=signals.foot_clearance, dt=jnp.asarray(cfg.control_dt, jnp.float32),
     )  # fmt: skip
     reward, terms = rw.compute(inputs, params.weights, params.reward_shape)
     finite = jnp.isfinite(reward)
@@ -280,9 +287,6 @@ def _step_blind(params: EnvParams, state: EnvState, action: jax.Array) -> EnvSta
     heading = state.heading if new_heading is None else jnp.where(resample, new_heading,
                                                                   state.heading)  # fmt: skip
     command = commands.steer(params, command, heading, qpos)
-
-    # FEET: contact filtered over two steps, air time since lift-off (legged_gym).
-    air_time = (state.feet_air_time + cfg.control_dt) * ~(signals.foot_contact | state.last_contact)
 
     # OBSERVATION
     extras = observation.critic_extras(

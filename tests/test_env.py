@@ -131,9 +131,66 @@ def _inputs(**overrides) -> rw.RewardInputs:
         gravity=jnp.array([0.0, 0.0, -1.0]), command=jnp.array([0.5, -0.2, 0.3]),
         joint_vel=z12, prev_joint_vel=z12, power=z12, action=z12, last_action=z12,
         last_last_action=z12, base_height=jnp.float32(0.31), collisions=jnp.float32(0.0),
-        dt=jnp.float32(0.02),
+        foot_contact=jnp.ones(4, bool), touchdown=jnp.zeros(4, bool), swing_time=jnp.zeros(4),
+        foot_vz=jnp.zeros(4), foot_clearance=jnp.zeros(4), dt=jnp.float32(0.02),
     )  # fmt: skip
     return rw.RewardInputs(**{**base, **overrides})
+
+
+# Contact patterns, leg order FR, FL, RR, RL.
+_TROT = jnp.array([True, False, False, True])  # FR + RL down
+_PACE = jnp.array([True, False, True, False])  # the right pair down
+_BOUND = jnp.array([True, True, False, False])  # the front pair down
+_THREE = jnp.array([True, True, True, False])
+
+
+def test_gait_terms_on_constructed_contact_patterns():
+    shape = rw.RewardShape()
+    t = lambda name, **kw: float(rw.TERMS[name](_inputs(**kw), shape))
+    assert t("trot_contact", foot_contact=_TROT) == pytest.approx(1.0)
+    assert t("trot_contact", foot_contact=~_TROT) == pytest.approx(1.0)
+    assert t("trot_contact", foot_contact=jnp.ones(4, bool)) == pytest.approx(0.0)
+    assert t("trot_contact", foot_contact=jnp.zeros(4, bool)) == pytest.approx(0.0)
+    assert t("trot_contact", foot_contact=_PACE) == pytest.approx(-0.5)
+    assert t("trot_contact", foot_contact=_BOUND) == pytest.approx(-0.5)
+    assert t("trot_contact", foot_contact=_THREE) == pytest.approx(0.0)
+    # Standing still is no gait: the command gates the trot and swing terms.
+    still = jnp.array([0.05, 0.0, 0.05])
+    assert t("trot_contact", foot_contact=_TROT, command=still) == 0.0
+    assert t("airborne") == 0.0
+    assert t("airborne", foot_contact=jnp.zeros(4, bool)) == 1.0
+    assert t("airborne", foot_contact=_THREE) == 0.0
+    # Swing deficit below the 0.2 s target, summed over the feet touching down.
+    down = jnp.array([True, False, True, False])
+    swing = jnp.array([0.05, 0.05, 0.3, 0.1])
+    assert t("short_swing", touchdown=down, swing_time=swing) == pytest.approx(0.15)
+    assert t("short_swing", touchdown=down, swing_time=swing, command=still) == 0.0
+    # Landing: airborne, below 3 cm, moving down; only the downward speed counts.
+    vz = jnp.array([-1.0, -2.0, 0.5, -1.0])
+    clearance = jnp.array([0.01, 0.10, 0.01, 0.02])
+    kw = dict(foot_contact=jnp.array([False, False, False, True]), foot_vz=vz,
+              foot_clearance=clearance)  # fmt: skip
+    assert t("foot_impact", **kw) == pytest.approx(1.0)
+
+
+def test_gait_terms_are_mirror_invariant():
+    """Left/right (FR<->FL, RR<->RL) and fore/hind (FR<->RR, FL<->RL) swaps leave every gait
+    term unchanged, as symmetry augmentation assumes."""
+    shape = rw.RewardShape()
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        feet = dict(
+            foot_contact=jnp.asarray(rng.random(4) < 0.5),
+            touchdown=jnp.asarray(rng.random(4) < 0.5),
+            swing_time=jnp.asarray(rng.random(4) * 0.3), foot_vz=jnp.asarray(rng.normal(size=4)),
+            foot_clearance=jnp.asarray(rng.random(4) * 0.05),
+        )  # fmt: skip
+        for perm in ([1, 0, 3, 2], [2, 3, 0, 1]):
+            swapped = {k: v[jnp.array(perm)] for k, v in feet.items()}
+            for name in ("trot_contact", "airborne", "short_swing", "foot_impact"):
+                a = float(rw.TERMS[name](_inputs(**feet), shape))
+                b = float(rw.TERMS[name](_inputs(**swapped), shape))
+                assert a == pytest.approx(b, abs=1e-6), (name, perm)
 
 
 def test_reward_terms_on_constructed_inputs():

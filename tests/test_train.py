@@ -1,5 +1,6 @@
 """The training command: configs, outputs, resume, sweeps and clear errors."""
 
+import dataclasses
 import json
 import os
 import re
@@ -32,6 +33,23 @@ def test_vision_rough_triples_tracking_weights():
     vision = config_lib.resolve(config_lib.compose(["experiment=vision_rough"])).env.reward_weights
     assert vision.tracking_lin_vel == pytest.approx(3 * base.tracking_lin_vel)
     assert vision.tracking_ang_vel == pytest.approx(3 * base.tracking_ang_vel)
+
+
+GAIT_TERMS = ("trot_contact", "airborne", "short_swing", "foot_impact")
+
+
+def test_gait_experiment_differs_from_its_pair_only_by_the_gait_terms():
+    resolve = lambda name: config_lib.resolve(config_lib.compose([f"experiment={name}"]))
+    pair, gait = resolve("blind_table2_symmetric"), resolve("blind_table2_gait")
+    for name in config_lib.experiment_names():
+        if name != "blind_table2_gait":  # every other experiment keeps the paper's terms only
+            weights = resolve(name).env.reward_weights
+            assert all(getattr(weights, t) == 0.0 for t in GAIT_TERMS), name
+    assert all(getattr(gait.env.reward_weights, t) != 0.0 for t in GAIT_TERMS)
+    no_gait = dataclasses.replace(gait.env.reward_weights, **{t: 0.0 for t in GAIT_TERMS})
+    assert no_gait == pair.env.reward_weights
+    assert dataclasses.replace(gait.env, reward_weights=pair.env.reward_weights) == pair.env
+    assert gait.ppo == pair.ppo and gait.terrain == pair.terrain and gait.hyper == pair.hyper
 
 
 def test_sweep_expands_to_cartesian_product():

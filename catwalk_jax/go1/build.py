@@ -34,7 +34,10 @@ def _params(cfg: EnvConfig, static: EnvStatic, mjx_model, data0, terrain_map) ->
     return EnvParams(
         model=mjx_model, data0=data0, terrain=terrain_map,
         weights={k: f(v) for k, v in cfg.reward_weights.as_dict().items()},
-        reward_shape=rw.RewardShape(f(cfg.tracking_sigma), f(cfg.base_height_target)),
+        reward_shape=rw.RewardShape(
+            tracking_sigma=f(cfg.tracking_sigma), base_height_target=f(cfg.base_height_target),
+            swing_time_target=f(cfg.swing_time_target), impact_height=f(cfg.impact_height),
+        ),
         default_pose=f(go1.DEFAULT_POSE), torque_limits=f(go1.TORQUE_LIMITS),
         action_scale=f(cfg.action_scale), kp=f(cfg.kp), kd=f(cfg.kd),
         command_ranges=f([c.lin_vel_x, c.lin_vel_y, c.yaw_rate]),

@@ -85,6 +85,8 @@ class EnvConfig:
     reward_weights: rw.RewardWeights = dataclasses.field(default_factory=rw.RewardWeights)
     tracking_sigma: float = 0.25
     base_height_target: float = 0.31
+    swing_time_target: float = 0.2  # s (the `short_swing` gait term)
+    impact_height: float = 0.03  # m (the `foot_impact` gait term)
     randomization: dr_lib.RandomizationConfig = dataclasses.field(
         default_factory=dr_lib.RandomizationConfig
     )

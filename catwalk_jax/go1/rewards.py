@@ -1,4 +1,5 @@
-"""Reward terms of the paper's Table I, as small pure functions of a `RewardInputs` record.
+"""Reward terms of the paper's Table I, and four gait terms beyond it (weight 0 unless a config
+sets one), as small pure functions of a `RewardInputs` record.
 
 Convention (legged_gym's, which the paper's weights follow): the per-step reward is
 
@@ -11,6 +12,15 @@ the logged terms sum to the reward.
 
 Every term reads only `RewardInputs`, so each can be checked on constructed values without
 physics (tests/test_env.py does).
+
+The gait terms name the elegance scorecard's figures (docs/elegance.md) directly, for the
+policies the paper's minimal shaping leaves shuffling: `trot_contact` rewards the contact
+pattern of a trot (the diagonal feet together, each pair apart; the contact-schedule idea of
+walk-these-ways, Margolis & Agrawal 2022, without its clock), `airborne` penalises flight,
+`short_swing` penalises swings shorter than a target (legged_gym's `feet_air_time`, one-sided
+so that a leg held up earns nothing), `foot_impact` penalises the downward speed of a foot
+about to land (quiet footfalls, Watanabe et al. 2025). All four are left/right and fore/hind
+mirror-invariant, so symmetry augmentation stays exact.
 """
 
 from __future__ import annotations
@@ -40,6 +50,11 @@ class RewardInputs:
       last_last_action: [12] the action two steps back.
       base_height: [] base height above the terrain below, m.
       collisions: [] number of non-foot bodies touching the ground.
+      foot_contact: [4] bool, feet in contact (leg order FR, FL, RR, RL).
+      touchdown: [4] bool, first contact after a swing (contact filtered over two steps).
+      swing_time: [4] s the foot was airborne, counting this step (read at a touchdown).
+      foot_vz: [4] vertical foot velocity, world, m/s.
+      foot_clearance: [4] foot sphere bottom above the ground below it, m.
       dt: [] control period, s.
     """
 
@@ -55,12 +70,18 @@ class RewardInputs:
     last_last_action: jax.Array
     base_height: jax.Array
     collisions: jax.Array
+    foot_contact: jax.Array
+    touchdown: jax.Array
+    swing_time: jax.Array
+    foot_vz: jax.Array
+    foot_clearance: jax.Array
     dt: jax.Array
 
 
 @dataclasses.dataclass(frozen=True)
 class RewardWeights:
-    """Weights w_i of Table I (legged_gym convention: multiplied by dt in the env)."""
+    """Weights w_i of Table I (legged_gym convention: multiplied by dt in the env), then the
+    gait terms, off by default so that the paper's configurations stay the paper's."""
 
     tracking_lin_vel: float = 4.5
     tracking_ang_vel: float = 1.5
@@ -73,6 +94,10 @@ class RewardWeights:
     action_rate: float = -0.01
     smoothness: float = -0.01
     base_height: float = -1.0
+    trot_contact: float = 0.0
+    airborne: float = 0.0
+    short_swing: float = 0.0
+    foot_impact: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
         return dataclasses.asdict(self)
@@ -85,10 +110,19 @@ class RewardShape:
     Attributes:
       tracking_sigma: kernel width: exp(-err^2 / 0.25) = exp(-4 err^2), Table I's kernel.
       base_height_target: m above the terrain below.
+      swing_time_target: s, the shortest swing `short_swing` leaves unpenalised.
+      impact_height: m, a descending airborne foot below this clearance counts as landing.
     """
 
     tracking_sigma: jax.Array | float = 0.25
     base_height_target: jax.Array | float = 0.31
+    swing_time_target: jax.Array | float = 0.2
+    impact_height: jax.Array | float = 0.03
+
+
+# Below this commanded speed (m/s, or rad/s of yaw) a gait term is off: standing still is no
+# gait (legged_gym's threshold for `feet_air_time`).
+MOVING_COMMAND = 0.1
 
 
 def tracking_lin_vel(x: RewardInputs, p: RewardShape) -> jax.Array:
@@ -147,6 +181,41 @@ def base_height(x: RewardInputs, p: RewardShape) -> jax.Array:
     return jnp.square(x.base_height - p.base_height_target)
 
 
+def _moving(x: RewardInputs) -> jax.Array:
+    """1.0 where the command asks to move, else 0.0."""
+    speed = jnp.maximum(jnp.linalg.norm(x.command[:2]), jnp.abs(x.command[2]))
+    return (speed > MOVING_COMMAND).astype(jnp.float32)
+
+
+def trot_contact(x: RewardInputs, p: RewardShape) -> jax.Array:
+    # Agreement of the diagonal pairs (FR-RL, FL-RR) minus that of the front/hind pairs and
+    # the same-side pairs: 1 on a trot's two-foot stance, 0 with all four (or no) feet down,
+    # -0.5 for pace and bound.
+    c = x.foot_contact.astype(jnp.float32)
+    agree = lambda i, j: 1.0 - jnp.abs(c[i] - c[j])
+    diagonal = 0.5 * (agree(0, 3) + agree(1, 2))
+    pairs = 0.5 * (agree(0, 1) + agree(2, 3))
+    same_side = 0.5 * (agree(0, 2) + agree(1, 3))
+    return _moving(x) * (diagonal - 0.5 * (pairs + same_side))
+
+
+def airborne(x: RewardInputs, p: RewardShape) -> jax.Array:
+    # Penalise flight: no foot on the ground.
+    return jnp.all(~x.foot_contact).astype(jnp.float32)
+
+
+def short_swing(x: RewardInputs, p: RewardShape) -> jax.Array:
+    # Penalise, at each touchdown, how much shorter than the target the swing was (s).
+    deficit = jnp.maximum(p.swing_time_target - x.swing_time, 0.0)
+    return _moving(x) * jnp.sum(jnp.where(x.touchdown, deficit, 0.0))
+
+
+def foot_impact(x: RewardInputs, p: RewardShape) -> jax.Array:
+    # Penalise the squared downward speed of airborne feet close to the ground.
+    landing = ~x.foot_contact & (x.foot_clearance < p.impact_height)
+    return jnp.sum(jnp.where(landing, jnp.square(jnp.minimum(x.foot_vz, 0.0)), 0.0))
+
+
 TermFn = Callable[[RewardInputs, "RewardShape"], jax.Array]
 
 TERMS: dict[str, TermFn] = {
@@ -161,6 +230,10 @@ TERMS: dict[str, TermFn] = {
     "action_rate": action_rate,
     "smoothness": smoothness,
     "base_height": base_height,
+    "trot_contact": trot_contact,
+    "airborne": airborne,
+    "short_swing": short_swing,
+    "foot_impact": foot_impact,
 }
 assert set(TERMS) == set(RewardWeights().as_dict()), "every weight needs a term and vice versa"
 
