@@ -12,7 +12,8 @@ from catwalk_jax.deploy import play, policy_format
 from catwalk_jax.deploy import policy as deploy
 
 SHIPPED = policy_format.shipped_policies()
-EXPECTED = {"blind_flat_baseline", "blind_flat_shaped", "blind_rough", "isaaclab_like"}
+EXPECTED = {"blind_flat_baseline", "blind_flat_shaped", "blind_rough", "blind_table2_gait",
+            "isaaclab_like"}
 
 
 def _check_provenance(name, path, meta):
@@ -23,7 +24,7 @@ def _check_provenance(name, path, meta):
         assert f"experiment: {name}" in f.read()
 
 
-def test_the_four_blind_policies_ship_with_config_and_provenance():
+def test_the_blind_policies_ship_with_config_and_provenance():
     assert set(SHIPPED) == EXPECTED
     for name, path in SHIPPED.items():
         assert os.path.getsize(path) < 2_000_000, name  # small files only
@@ -46,6 +47,18 @@ def test_shipped_flat_policy_walks_20s_in_c_mujoco(tmp_path):
     assert metrics["falls"] == 0
     assert metrics["track_err_xy"] < 0.15
     assert metrics["scalars"]["speed_mean"] == pytest.approx(0.5, abs=0.1)
+
+
+def test_shipped_gait_policy_trots_in_c_mujoco(tmp_path):
+    """The gait terms' policy keeps its trot outside MJX: diagonal pairs, even duty factors."""
+    out = tmp_path / "play"
+    code = play.main([f"policy={SHIPPED['blind_table2_gait']}", "terrain=flat", "seconds=10",
+                      f"out={out}", "video=false", "command=0.6,0,0"])  # fmt: skip
+    assert code == 0
+    scalars = json.loads((out / "metrics.json").read_text())["scalars"]
+    assert scalars["falls"] == 0 and scalars["flight_share"] < 0.01
+    assert scalars["gait_share_trot"] >= 0.8 and scalars["gait_share_three_legged"] == 0.0
+    assert scalars["si_lr_duty_factor"] < 0.1 and scalars["si_fh_duty_factor"] < 0.1
 
 
 def test_the_vision_policy_ships_and_steps_in_numpy():
