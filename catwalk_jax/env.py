@@ -264,7 +264,7 @@ def _step_blind(params: EnvParams, state: EnvState, action: jax.Array) -> EnvSta
         last_action=state.last_action, last_last_action=state.last_last_action,
         base_height=signals.base_height, collisions=jnp.sum(signals.body_contact, dtype=float),
         foot_contact=signals.foot_contact, touchdown=touchdown,
-        swing_time=state.feet_air_time + cfg.control_dt, foot_vz=signals.foot_vel[:, 2],
+        swing_time=state.feet_air_time + cfg.control_dt, foot_vel=signals.foot_vel,
         foot_clearance=signals.foot_clearance, dt=jnp.asarray(cfg.control_dt, jnp.float32),
     )  # fmt: skip
     reward, terms = rw.compute(inputs, params.weights, params.reward_shape)

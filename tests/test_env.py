@@ -132,7 +132,7 @@ def _inputs(**overrides) -> rw.RewardInputs:
         joint_vel=z12, prev_joint_vel=z12, power=z12, action=z12, last_action=z12,
         last_last_action=z12, base_height=jnp.float32(0.31), collisions=jnp.float32(0.0),
         foot_contact=jnp.ones(4, bool), touchdown=jnp.zeros(4, bool), swing_time=jnp.zeros(4),
-        foot_vz=jnp.zeros(4), foot_clearance=jnp.zeros(4), dt=jnp.float32(0.02),
+        foot_vel=jnp.zeros((4, 3)), foot_clearance=jnp.zeros(4), dt=jnp.float32(0.02),
     )  # fmt: skip
     return rw.RewardInputs(**{**base, **overrides})
 
@@ -166,11 +166,13 @@ def test_gait_terms_on_constructed_contact_patterns():
     assert t("short_swing", touchdown=down, swing_time=swing) == pytest.approx(0.15)
     assert t("short_swing", touchdown=down, swing_time=swing, command=still) == 0.0
     # Landing: airborne, below 3 cm, moving down; only the downward speed counts.
-    vz = jnp.array([-1.0, -2.0, 0.5, -1.0])
+    vel = jnp.array([[3.0, 4.0, -1.0], [0.0, 1.0, -2.0], [1.0, 0.0, 0.5], [1.0, 0.0, -1.0]])
     clearance = jnp.array([0.01, 0.10, 0.01, 0.02])
-    kw = dict(foot_contact=jnp.array([False, False, False, True]), foot_vz=vz,
+    kw = dict(foot_contact=jnp.array([False, False, False, True]), foot_vel=vel,
               foot_clearance=clearance)  # fmt: skip
     assert t("foot_impact", **kw) == pytest.approx(1.0)
+    # Apex miss |clearance - 0.06| times horizontal speed, airborne feet only.
+    assert t("swing_height", **kw) == pytest.approx(0.05 * 5.0 + 0.04 * 1.0 + 0.05 * 1.0)
 
 
 def test_gait_terms_are_mirror_invariant():
@@ -182,12 +184,13 @@ def test_gait_terms_are_mirror_invariant():
         feet = dict(
             foot_contact=jnp.asarray(rng.random(4) < 0.5),
             touchdown=jnp.asarray(rng.random(4) < 0.5),
-            swing_time=jnp.asarray(rng.random(4) * 0.3), foot_vz=jnp.asarray(rng.normal(size=4)),
+            swing_time=jnp.asarray(rng.random(4) * 0.3),
+            foot_vel=jnp.asarray(rng.normal(size=(4, 3))),
             foot_clearance=jnp.asarray(rng.random(4) * 0.05),
         )  # fmt: skip
         for perm in ([1, 0, 3, 2], [2, 3, 0, 1]):
             swapped = {k: v[jnp.array(perm)] for k, v in feet.items()}
-            for name in ("trot_contact", "airborne", "short_swing", "foot_impact"):
+            for name in ("trot_contact", "airborne", "short_swing", "foot_impact", "swing_height"):
                 a = float(rw.TERMS[name](_inputs(**feet), shape))
                 b = float(rw.TERMS[name](_inputs(**swapped), shape))
                 assert a == pytest.approx(b, abs=1e-6), (name, perm)

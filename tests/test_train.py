@@ -35,7 +35,7 @@ def test_vision_rough_triples_tracking_weights():
     assert vision.tracking_ang_vel == pytest.approx(3 * base.tracking_ang_vel)
 
 
-GAIT_TERMS = ("trot_contact", "airborne", "short_swing", "foot_impact")
+GAIT_TERMS = ("trot_contact", "airborne", "short_swing", "foot_impact", "swing_height")
 
 
 def test_gait_experiment_differs_from_its_pair_only_by_the_gait_terms():
@@ -45,7 +45,7 @@ def test_gait_experiment_differs_from_its_pair_only_by_the_gait_terms():
         if name != "blind_table2_gait":  # every other experiment keeps the paper's terms only
             weights = resolve(name).env.reward_weights
             assert all(getattr(weights, t) == 0.0 for t in GAIT_TERMS), name
-    assert all(getattr(gait.env.reward_weights, t) != 0.0 for t in GAIT_TERMS)
+    assert sum(getattr(gait.env.reward_weights, t) != 0.0 for t in GAIT_TERMS) == 4
     no_gait = dataclasses.replace(gait.env.reward_weights, **{t: 0.0 for t in GAIT_TERMS})
     assert no_gait == pair.env.reward_weights
     assert dataclasses.replace(gait.env, reward_weights=pair.env.reward_weights) == pair.env

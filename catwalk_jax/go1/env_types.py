@@ -87,6 +87,7 @@ class EnvConfig:
     base_height_target: float = 0.31
     swing_time_target: float = 0.2  # s (the `short_swing` gait term)
     impact_height: float = 0.03  # m (the `foot_impact` gait term)
+    swing_height_target: float = 0.06  # m (the `swing_height` gait term)
     randomization: dr_lib.RandomizationConfig = dataclasses.field(
         default_factory=dr_lib.RandomizationConfig
     )

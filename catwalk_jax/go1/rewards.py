@@ -1,4 +1,4 @@
-"""Reward terms of the paper's Table I, and four gait terms beyond it (weight 0 unless a config
+"""Reward terms of the paper's Table I, and five gait terms beyond it (weight 0 unless a config
 sets one), as small pure functions of a `RewardInputs` record.
 
 Convention (legged_gym's, which the paper's weights follow): the per-step reward is
@@ -19,8 +19,9 @@ pattern of a trot (the diagonal feet together, each pair apart; the contact-sche
 walk-these-ways, Margolis & Agrawal 2022, without its clock), `airborne` penalises flight,
 `short_swing` penalises swings shorter than a target (legged_gym's `feet_air_time`, one-sided
 so that a leg held up earns nothing), `foot_impact` penalises the downward speed of a foot
-about to land (quiet footfalls, Watanabe et al. 2025). All four are left/right and fore/hind
-mirror-invariant, so symmetry augmentation stays exact.
+about to land (quiet footfalls, Watanabe et al. 2025), `swing_height` penalises a swing apex
+away from a target (MuJoCo Playground's `feet_clearance`). All five are left/right and
+fore/hind mirror-invariant, so symmetry augmentation stays exact.
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ class RewardInputs:
       foot_contact: [4] bool, feet in contact (leg order FR, FL, RR, RL).
       touchdown: [4] bool, first contact after a swing (contact filtered over two steps).
       swing_time: [4] s the foot was airborne, counting this step (read at a touchdown).
-      foot_vz: [4] vertical foot velocity, world, m/s.
+      foot_vel: [4, 3] foot velocity, world, m/s.
       foot_clearance: [4] foot sphere bottom above the ground below it, m.
       dt: [] control period, s.
     """
@@ -73,7 +74,7 @@ class RewardInputs:
     foot_contact: jax.Array
     touchdown: jax.Array
     swing_time: jax.Array
-    foot_vz: jax.Array
+    foot_vel: jax.Array
     foot_clearance: jax.Array
     dt: jax.Array
 
@@ -98,6 +99,7 @@ class RewardWeights:
     airborne: float = 0.0
     short_swing: float = 0.0
     foot_impact: float = 0.0
+    swing_height: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
         return dataclasses.asdict(self)
@@ -112,12 +114,14 @@ class RewardShape:
       base_height_target: m above the terrain below.
       swing_time_target: s, the shortest swing `short_swing` leaves unpenalised.
       impact_height: m, a descending airborne foot below this clearance counts as landing.
+      swing_height_target: m, the swing apex `swing_height` asks for.
     """
 
     tracking_sigma: jax.Array | float = 0.25
     base_height_target: jax.Array | float = 0.31
     swing_time_target: jax.Array | float = 0.2
     impact_height: jax.Array | float = 0.03
+    swing_height_target: jax.Array | float = 0.06
 
 
 # Below this commanded speed (m/s, or rad/s of yaw) a gait term is off: standing still is no
@@ -213,7 +217,15 @@ def short_swing(x: RewardInputs, p: RewardShape) -> jax.Array:
 def foot_impact(x: RewardInputs, p: RewardShape) -> jax.Array:
     # Penalise the squared downward speed of airborne feet close to the ground.
     landing = ~x.foot_contact & (x.foot_clearance < p.impact_height)
-    return jnp.sum(jnp.where(landing, jnp.square(jnp.minimum(x.foot_vz, 0.0)), 0.0))
+    return jnp.sum(jnp.where(landing, jnp.square(jnp.minimum(x.foot_vel[:, 2], 0.0)), 0.0))
+
+
+def swing_height(x: RewardInputs, p: RewardShape) -> jax.Array:
+    # Penalise the distance of swinging feet from the target clearance, weighted by how fast
+    # they move forward (MuJoCo Playground's `feet_clearance`): the apex is what counts.
+    speed = jnp.linalg.norm(x.foot_vel[:, :2], axis=-1)
+    miss = jnp.abs(x.foot_clearance - p.swing_height_target) * speed
+    return jnp.sum(jnp.where(x.foot_contact, 0.0, miss))
 
 
 TermFn = Callable[[RewardInputs, "RewardShape"], jax.Array]
@@ -234,6 +246,7 @@ TERMS: dict[str, TermFn] = {
     "airborne": airborne,
     "short_swing": short_swing,
     "foot_impact": foot_impact,
+    "swing_height": swing_height,
 }
 assert set(TERMS) == set(RewardWeights().as_dict()), "every weight needs a term and vice versa"
 
