@@ -22,8 +22,9 @@ handles scale):
   critic [235]: the noise-free 48 | 187-point elevation map as clip(base_z - ground_z, -1, 1),
                17 x 11 points (x-major, terrain.scan_points_body order).
                With `privileged_extras`: + foot contact 4 | foot clearance 4 | domain
-               randomization 19 (friction, added mass, CoM 3, motor strength 12, Kp, Kd scale)
-               -> 262.
+               randomization 69 (friction, added mass, CoM 3, motor strength 12, Kp, Kd scale,
+               damping 12, friction loss 12, armature 12, contact time constant, torque limit
+               12, latency) -> 312.
   depth: a [0]-sized placeholder when blind; with `EnvConfig.depth` the front camera's
          [H, W] z-depth image in m (depth.py: updated every `update_every` steps, observed
          `latency_steps` late; `final_obs.depth` is the same image, the critic never reads it).

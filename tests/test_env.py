@@ -69,7 +69,7 @@ def test_observation_shapes(env, state0):
     assert state0.obs.critic.shape == (B, env.critic_dim) == (B, 235)
     assert state0.obs.depth.shape == (B, 0)
     assert state0.final_obs.critic.shape == (B, 235)
-    assert dataclasses.replace(env.cfg, privileged_extras=True).critic_dim == 262
+    assert dataclasses.replace(env.cfg, privileged_extras=True).critic_dim == 312
     assert state0.signals.foot_pos.shape == (B, 4, 3)
     assert state0.signals.body_contact.shape == (B, 9)
     assert set(state0.metrics) >= {f"reward/{n}" for n in rw.TERMS}
@@ -307,10 +307,10 @@ def test_evaluation_config_turns_everything_off():
 
 
 def test_other_configs_trace_with_the_right_shapes(env, state0):
-    """Privileged extras (critic 262) and the statically randomization-free eval config trace;
+    """Privileged extras (critic 312) and the statically randomization-free eval config trace;
     eval_shape traces without compiling."""
     for cfg, critic in [
-        (dataclasses.replace(env.cfg, privileged_extras=True), 262),
+        (dataclasses.replace(env.cfg, privileged_extras=True), 312),
         (env.cfg.evaluation(), 235),
     ]:
         other = env_build.make_env(cfg, env.terrain_cfg, jax.random.key(0), terrain_map=env.terrain)

@@ -231,7 +231,8 @@ def test_keys_compose_are_listed_and_checked():
     assert all(getattr(dr.env.randomization, f) for f in NEW_FLAGS)
     assert dr.terrain == rough.terrain and dr.ppo == rough.ppo
     no_dr = dataclasses.replace(dr.env.randomization, **{f: False for f in NEW_FLAGS})
-    assert dataclasses.replace(dr.env, randomization=no_dr) == rough.env
+    assert dr.env.privileged_extras and not rough.env.privileged_extras
+    assert dataclasses.replace(dr.env, randomization=no_dr, privileged_extras=False) == rough.env
     text = config_lib.help_text()
     for f in NEW_FLAGS:
         assert f"env.randomization.{f}" in text or f"{f}=" in text

@@ -26,7 +26,7 @@ from catwalk_jax.go1 import env_types, sensing
 from catwalk_jax.go1 import model as go1
 from catwalk_jax.go1 import symmetry as sy
 
-MAPS = {"policy": sy.POLICY, "critic_235": sy.CRITIC[235], "critic_262": sy.CRITIC[262],
+MAPS = {"policy": sy.POLICY, "critic_235": sy.CRITIC[235], "critic_312": sy.CRITIC[312],
         "joints": sy.JOINTS, "legs": sy.LEGS, "scan": sy.SCAN, "qpos": sy.QPOS, "qvel": sy.QVEL,
         "extras": sy.EXTRAS}  # fmt: skip
 
@@ -43,7 +43,7 @@ def test_every_map_is_a_signed_permutation_and_an_involution(name):
 
 def test_mirror_functions_twice_are_the_identity():
     rng = np.random.default_rng(0)
-    cases = [(sy.mirror_policy_obs, 48), (sy.mirror_critic_obs, 235), (sy.mirror_critic_obs, 262),
+    cases = [(sy.mirror_policy_obs, 48), (sy.mirror_critic_obs, 235), (sy.mirror_critic_obs, 312),
              (sy.mirror_actions, 12), (sy.mirror_qpos, 19), (sy.mirror_qvel, 18)]  # fmt: skip
     for fn, size in cases:
         x = jnp.asarray(rng.standard_normal((3, 5, size)), jnp.float32)
@@ -66,11 +66,15 @@ def test_layout_signs_and_default_pose():
     # Scan point (x, y) <- (x, -y); extras: CoM y and the legs' contacts.
     pts = terrain_lib.scan_points_body()
     np.testing.assert_allclose(pts[sy.SCAN.index], pts * [1, -1], atol=1e-6)
-    x = np.arange(262.0)
+    x = np.arange(312.0)
     m = np.asarray(sy.mirror_critic_obs(jnp.asarray(x)))
     np.testing.assert_array_equal(m[235:239], [236, 235, 238, 237])  # contacts FL FR RL RR
     np.testing.assert_array_equal(m[243:248], [243, 244, 245, -246, 247])  # friction..CoM z
     np.testing.assert_array_equal(m[248:251], [251, 252, 253])  # motor strength of FL
+    np.testing.assert_array_equal(m[260:262], [260, 261])  # Kp, Kd scale
+    for start in (262, 274, 286, 299):  # damping, friction loss, armature, torque limits of FL
+        np.testing.assert_array_equal(m[start:start + 3], np.arange(start + 3, start + 6))
+    np.testing.assert_array_equal(m[[298, 311]], [298, 311])  # contact time constant, latency
 
 
 def test_physics_state_mirror_reflects_frames():
@@ -179,7 +183,11 @@ def _mirrored_pair(roughness: float = 0.03, rough_physics: bool = False):
     f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     state = state.replace(rand=state.rand.replace(
         motor_strength=f(rng.uniform(0.9, 1.1, (B, 12))), com_offset=f(rng.uniform(-0.02, 0.02, (B, 3))),
-        added_mass=f([0.5, -0.3]), kp_scale=f([1.05, 0.95]), kd_scale=f([0.9, 1.1])))  # fmt: skip
+        added_mass=f([0.5, -0.3]), kp_scale=f([1.05, 0.95]), kd_scale=f([0.9, 1.1]),
+        # per-joint values the critic sees (their physics is off: the flags are static)
+        damping=f(rng.uniform(0.0, 1.0, (B, 12))), frictionloss=f(rng.uniform(0.0, 0.3, (B, 12))),
+        armature_scale=f(rng.uniform(0.5, 2.0, (B, 12))),
+        torque_limit_scale=f(rng.uniform(0.8, 1.1, (B, 12)))))  # fmt: skip
     both = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), state, _diagonal_mirror(state))
     action = 0.5 * jax.random.normal(jax.random.key(99), (B, 12))
     actions = jnp.concatenate([action, sy.mirror_actions(action)])

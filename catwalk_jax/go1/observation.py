@@ -1,7 +1,7 @@
 """The env's observation from the physics state; its layout is documented in env.py.
 
   observe        Observation(policy [48] noisy, critic [C] clean, depth [0])
-  critic_extras  the privileged critic extras [27], or None when they are off
+  critic_extras  the privileged critic extras [77], or None when they are off
   ground_scan    [187] ground z under the yaw-aligned scan grid around the base
 
 env.py calls these after every step and episode.py for a fresh episode; the depth image is
@@ -26,7 +26,7 @@ def observe(params, qpos, qvel, command, last_action, scan_ground, extras, key) 
     Args:
       params: EnvParams. qpos: [19]. qvel: [18]. command: [3] vx, vy, yaw rate.
       last_action: [12] the previous (clipped) action. scan_ground: [187] `ground_scan`.
-      extras: [27] `critic_extras`, or None. key: PRNG key of the policy noise.
+      extras: [77] `critic_extras`, or None. key: PRNG key of the policy noise.
     """
     lin_vel, ang_vel, gravity = sensing.base_frame(qpos, qvel)
     clean = jnp.concatenate(
@@ -50,10 +50,10 @@ def observe(params, qpos, qvel, command, last_action, scan_ground, extras, key) 
 
 
 def critic_extras(params, contact, clearance, rand: dr_lib.DomainRand):
-    """Privileged critic extras [27], or None when `privileged_extras` is off.
+    """Privileged critic extras [77], or None when `privileged_extras` is off.
 
     contact: [4] bool foot contact. clearance: [4] foot clearance in m. rand: the episode's
-    domain randomization (its [19] `as_vector`).
+    domain randomization (its [69] `as_vector`).
     """
     if not params.static.cfg.privileged_extras:
         return None

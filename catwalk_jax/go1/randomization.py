@@ -209,7 +209,9 @@ class DomainRand:
     latency_steps: jax.Array
 
     def as_vector(self) -> jax.Array:
-        """[19] friction, added mass, com offset (3), motor strength (12), kp and kd scale."""
+        """[69] friction, added mass, com offset (3), motor strength (12), kp and kd scale, joint
+        damping (12), friction loss (12), armature scale (12), contact time constant, torque
+        limit scale (12), latency steps: everything an episode draws, for the critic."""
         return jnp.concatenate(
             [
                 self.friction[None],
@@ -218,11 +220,17 @@ class DomainRand:
                 self.motor_strength,
                 self.kp_scale[None],
                 self.kd_scale[None],
+                self.damping,
+                self.frictionloss,
+                self.armature_scale,
+                self.contact_timeconst[None],
+                self.torque_limit_scale,
+                self.latency_steps.astype(jnp.float32)[None],
             ]
         )
 
 
-DOMAIN_RAND_DIM = 19
+DOMAIN_RAND_DIM = 69
 
 
 def sample(key: jax.Array, p: RandomizationParams) -> DomainRand:

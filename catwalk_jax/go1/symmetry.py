@@ -47,7 +47,7 @@ from catwalk_jax.rl.contract import Mirror, Observation
 
 POLICY_DIM = 48
 NUM_SCAN = len(terrain_lib.SCAN_X) * len(terrain_lib.SCAN_Y)  # 187
-CRITIC_DIMS = (POLICY_DIM + NUM_SCAN, POLICY_DIM + NUM_SCAN + 27)  # 235, 262 (extras)
+CRITIC_DIMS = (POLICY_DIM + NUM_SCAN, POLICY_DIM + NUM_SCAN + 77)  # 235, 312 (extras)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -115,13 +115,16 @@ def _scan_flip() -> SignedPermutation:
 
 SCAN = _scan_flip()
 POLICY = _concat(POLAR, AXIAL, POLAR, COMMAND, JOINTS, JOINTS, JOINTS)  # 48
-DOMAIN_RAND = _concat(_signs(1, 1), POLAR, MOTOR_STRENGTH, _signs(1, 1))  # 19
-EXTRAS = _concat(LEGS, LEGS, DOMAIN_RAND)  # 27
+# friction, mass | CoM | motor strength | Kp, Kd | damping | friction loss | armature |
+# contact time constant | torque limits | latency: per-joint factors follow their joint.
+DOMAIN_RAND = _concat(_signs(1, 1), POLAR, MOTOR_STRENGTH, _signs(1, 1), MOTOR_STRENGTH,
+                      MOTOR_STRENGTH, MOTOR_STRENGTH, _signs(1), MOTOR_STRENGTH, _signs(1))  # 69
+EXTRAS = _concat(LEGS, LEGS, DOMAIN_RAND)  # 77
 CRITIC = {CRITIC_DIMS[0]: _concat(POLICY, SCAN), CRITIC_DIMS[1]: _concat(POLICY, SCAN, EXTRAS)}
 # Physics state: qpos 19 = base xyz | quat wxyz | joints; qvel 18 = world lin | body ang | joints.
 QPOS = _concat(POLAR, _signs(1, -1, 1, -1), JOINTS)
 QVEL = _concat(POLAR, AXIAL, JOINTS)
-assert POLICY.sign.shape == (48,) and DOMAIN_RAND.sign.shape == (19,)
+assert POLICY.sign.shape == (48,) and DOMAIN_RAND.sign.shape == (69,)
 
 
 def mirror_policy_obs(x: jax.Array) -> jax.Array:
@@ -130,7 +133,7 @@ def mirror_policy_obs(x: jax.Array) -> jax.Array:
 
 
 def mirror_critic_obs(x: jax.Array) -> jax.Array:
-    """[..., 235] or [..., 262] (privileged extras) critic observation -> its mirror."""
+    """[..., 235] or [..., 312] (privileged extras) critic observation -> its mirror."""
     if x.shape[-1] not in CRITIC:
         raise ValueError(f"critic mirror: size {x.shape[-1]} is none of {CRITIC_DIMS}")
     return CRITIC[x.shape[-1]](x)
@@ -177,8 +180,13 @@ def mirror_env_state(state: Any) -> Any:
         qpos=mirror_qpos(state.data.qpos), qvel=mirror_qvel(state.data.qvel),
         qacc_warmstart=mirror_qvel(state.data.qacc_warmstart),
     )  # fmt: skip
-    rand = state.rand.replace(com_offset=POLAR(state.rand.com_offset),
-                              motor_strength=MOTOR_STRENGTH(state.rand.motor_strength))
+    r = state.rand
+    rand = r.replace(
+        com_offset=POLAR(r.com_offset), motor_strength=MOTOR_STRENGTH(r.motor_strength),
+        damping=MOTOR_STRENGTH(r.damping), frictionloss=MOTOR_STRENGTH(r.frictionloss),
+        armature_scale=MOTOR_STRENGTH(r.armature_scale),
+        torque_limit_scale=MOTOR_STRENGTH(r.torque_limit_scale),
+    )  # fmt: skip
     return state.replace(
         data=data, obs=mirror_observation(state.obs), final_obs=mirror_observation(state.final_obs),
         command=COMMAND(state.command), last_action=JOINTS(state.last_action),
