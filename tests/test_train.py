@@ -42,7 +42,7 @@ def test_gait_experiment_differs_from_its_pair_only_by_the_gait_terms():
     resolve = lambda name: config_lib.resolve(config_lib.compose([f"experiment={name}"]))
     pair, gait = resolve("blind_table2_symmetric"), resolve("blind_table2_gait")
     for name in config_lib.experiment_names():
-        if name != "blind_table2_gait":  # every other experiment keeps the paper's terms only
+        if not name.startswith("blind_table2_gait"):  # the others keep the paper's terms only
             weights = resolve(name).env.reward_weights
             assert all(getattr(weights, t) == 0.0 for t in GAIT_TERMS), name
     assert sum(getattr(gait.env.reward_weights, t) != 0.0 for t in GAIT_TERMS) == 4
@@ -50,6 +50,12 @@ def test_gait_experiment_differs_from_its_pair_only_by_the_gait_terms():
     assert no_gait == pair.env.reward_weights
     assert dataclasses.replace(gait.env, reward_weights=pair.env.reward_weights) == pair.env
     assert gait.ppo == pair.ppo and gait.terrain == pair.terrain and gait.hyper == pair.hyper
+    # blind_table2_gait_swing adds the fifth term, nothing else.
+    swing = resolve("blind_table2_gait_swing")
+    assert swing.env.reward_weights.swing_height < 0.0
+    no_swing = dataclasses.replace(swing.env.reward_weights, swing_height=0.0)
+    assert dataclasses.replace(swing.env, reward_weights=no_swing) == gait.env
+    assert swing.ppo == gait.ppo and swing.terrain == gait.terrain and swing.hyper == gait.hyper
 
 
 def test_sweep_expands_to_cartesian_product():
