@@ -307,6 +307,20 @@ def test_multirun_and_vmapped_seeds(tmp_path, capsys):
     assert os.path.isfile(os.path.join(seeds, "policy.npz"))
 
 
+def test_vmapped_seeds_with_full_size_networks_finish(tmp_path):
+    """num_seeds=2 with 512-wide layers, in a child process with a deadline: the seeds' init
+    runs one after the other, since XLA:CPU deadlocked on their batched orthogonal
+    initializers (two QR decompositions at once) and the run never started."""
+    out = tmp_path / "seeds"
+    wide = "[512,256,128]"
+    cmd = [sys.executable, "-m", "catwalk_jax.train", "experiment=smoke", "num_seeds=2",
+           "iterations=1", "tensorboard=false", f"ppo.actor_hidden_sizes={wide}",
+           f"ppo.critic_hidden_sizes={wide}", f"out_dir={out}"]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert os.path.isfile(os.path.join(out, "policy.npz"))
+
+
 def _expect_usage_error(args, capsys, needle):
     assert train.main(args) == train.EXIT_USAGE
     err = capsys.readouterr().err.strip().splitlines()

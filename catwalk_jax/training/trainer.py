@@ -108,7 +108,11 @@ def build(resolved: config_lib.Resolved, axis_name: str | None = None) -> Traine
     init_one, hyper = traced.init_one, resolved.hyper
     if num_seeds > 1:
         batched_hyper = ppo_config.batch_hyper(hyper, num_seeds)
-        init = lambda key: jax.vmap(init_one)(jax.random.split(key, num_seeds), batched_hyper)  # noqa: E731
+        # The seeds one after the other (lax.map), not vmapped: on a 2-core CPU, XLA:CPU
+        # (jaxlib 0.10) deadlocks on two batched QR decompositions in one program (the
+        # orthogonal initializers of two 512-wide layers); the init runs once.
+        init = lambda key: jax.lax.map(  # noqa: E731
+            lambda args: init_one(*args), (jax.random.split(key, num_seeds), batched_hyper))
     else:
         init = lambda key: init_one(key, hyper)  # noqa: E731
     # One compiled program: run eagerly, the reset dispatches thousands of small ops (over ten
