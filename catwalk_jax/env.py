@@ -256,7 +256,8 @@ def _step_blind(params: EnvParams, state: EnvState, action: jax.Array) -> EnvSta
     # FEET: contact filtered over two steps, air time since lift-off (legged_gym).
     contact_filtered = signals.foot_contact | state.last_contact
     touchdown = (state.feet_air_time > 0.0) & contact_filtered
-    air_time = (state.feet_air_time + cfg.control_dt) * ~contact_filtered
+    swing_time = state.feet_air_time + cfg.control_dt
+    air_time = swing_time * ~contact_filtered
 
     # REWARDS
     inputs = rw.RewardInputs(
@@ -265,7 +266,7 @@ def _step_blind(params: EnvParams, state: EnvState, action: jax.Array) -> EnvSta
         last_action=state.last_action, last_last_action=state.last_last_action,
         base_height=signals.base_height, collisions=jnp.sum(signals.body_contact, dtype=float),
         foot_contact=signals.foot_contact, touchdown=touchdown,
-        swing_time=state.feet_air_time + cfg.control_dt, foot_vel=signals.foot_vel,
+        swing_time=swing_time, foot_vel=signals.foot_vel,
         foot_clearance=signals.foot_clearance, dt=jnp.asarray(cfg.control_dt, jnp.float32),
     )  # fmt: skip
     reward, terms = rw.compute(inputs, params.weights, params.reward_shape)

@@ -99,7 +99,8 @@ LEGS = SignedPermutation(LEG_SWAP, np.ones(4, np.float32))
 # Joint k = 3 * leg + part: the mirror leg's same part; abduction negated.
 JOINTS = SignedPermutation((3 * LEG_SWAP[:, None] + np.arange(3)).ravel(),
                            np.tile(np.array([-1.0, 1.0, 1.0], np.float32), 4))
-MOTOR_STRENGTH = dataclasses.replace(JOINTS, sign=np.ones(12, np.float32))
+# A per-joint factor (motor strength, damping, torque limit, ...): the mirror joint's, unsigned.
+JOINT_FACTORS = dataclasses.replace(JOINTS, sign=np.ones(12, np.float32))
 
 POLAR = _signs(1, -1, 1)  # linear velocity, gravity, positions
 AXIAL = _signs(-1, 1, -1)  # angular velocity
@@ -117,8 +118,8 @@ SCAN = _scan_flip()
 POLICY = _concat(POLAR, AXIAL, POLAR, COMMAND, JOINTS, JOINTS, JOINTS)  # 48
 # friction, mass | CoM | motor strength | Kp, Kd | damping | friction loss | armature |
 # contact time constant | torque limits | latency: per-joint factors follow their joint.
-DOMAIN_RAND = _concat(_signs(1, 1), POLAR, MOTOR_STRENGTH, _signs(1, 1), MOTOR_STRENGTH,
-                      MOTOR_STRENGTH, MOTOR_STRENGTH, _signs(1), MOTOR_STRENGTH, _signs(1))  # 69
+DOMAIN_RAND = _concat(_signs(1, 1), POLAR, JOINT_FACTORS, _signs(1, 1), JOINT_FACTORS,
+                      JOINT_FACTORS, JOINT_FACTORS, _signs(1), JOINT_FACTORS, _signs(1))  # 69
 EXTRAS = _concat(LEGS, LEGS, DOMAIN_RAND)  # 77
 CRITIC = {CRITIC_DIMS[0]: _concat(POLICY, SCAN), CRITIC_DIMS[1]: _concat(POLICY, SCAN, EXTRAS)}
 # Physics state: qpos 19 = base xyz | quat wxyz | joints; qvel 18 = world lin | body ang | joints.
@@ -182,10 +183,10 @@ def mirror_env_state(state: Any) -> Any:
     )  # fmt: skip
     r = state.rand
     rand = r.replace(
-        com_offset=POLAR(r.com_offset), motor_strength=MOTOR_STRENGTH(r.motor_strength),
-        damping=MOTOR_STRENGTH(r.damping), frictionloss=MOTOR_STRENGTH(r.frictionloss),
-        armature_scale=MOTOR_STRENGTH(r.armature_scale),
-        torque_limit_scale=MOTOR_STRENGTH(r.torque_limit_scale),
+        com_offset=POLAR(r.com_offset), motor_strength=JOINT_FACTORS(r.motor_strength),
+        damping=JOINT_FACTORS(r.damping), frictionloss=JOINT_FACTORS(r.frictionloss),
+        armature_scale=JOINT_FACTORS(r.armature_scale),
+        torque_limit_scale=JOINT_FACTORS(r.torque_limit_scale),
     )  # fmt: skip
     return state.replace(
         data=data, obs=mirror_observation(state.obs), final_obs=mirror_observation(state.final_obs),

@@ -116,7 +116,7 @@ def build(resolved: config_lib.Resolved, axis_name: str | None = None) -> Traine
     else:
         init = lambda key: init_one(key, hyper)  # noqa: E731
     # One compiled program: run eagerly, the reset dispatches thousands of small ops (over ten
-    # minutes for vmapped seeds on a 2-core CPU, where it once stalled for good).
+    # minutes for several seeds on a 2-core CPU).
     init = jax.jit(init, compiler_options=cpu_compiler_options(INIT_LLVM_LEVEL))
     return Trainer(resolved, traced.env, init, traced.train_step, traced.policy_fn,
                    traced.chunks)
