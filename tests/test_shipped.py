@@ -13,7 +13,7 @@ from catwalk_jax.deploy import policy as deploy
 
 SHIPPED = policy_format.shipped_policies()
 EXPECTED = {"blind_flat_baseline", "blind_flat_shaped", "blind_rough", "blind_table2_gait",
-            "isaaclab_like"}
+            "blind_table2_gait_swing", "isaaclab_like"}
 
 
 def _check_provenance(name, path, meta):
@@ -49,16 +49,24 @@ def test_shipped_flat_policy_walks_20s_in_c_mujoco(tmp_path):
     assert metrics["scalars"]["speed_mean"] == pytest.approx(0.5, abs=0.1)
 
 
-def test_shipped_gait_policy_trots_in_c_mujoco(tmp_path):
-    """The gait terms' policy keeps its trot outside MJX: diagonal pairs, even duty factors."""
+# Mean swing apex (m) in C MuJoCo at 0.6 m/s: the swing term's policy is held to the scorecard's
+# 4-8 cm, the other's swing is known to be higher.
+GAIT_POLICY_APEX = {"blind_table2_gait": (0.04, 0.16), "blind_table2_gait_swing": (0.04, 0.08)}
+
+
+@pytest.mark.parametrize("name", sorted(GAIT_POLICY_APEX))
+def test_shipped_gait_policy_trots_in_c_mujoco(tmp_path, name):
+    """The gait terms' policies keep their trot outside MJX: diagonal pairs, even duty factors."""
     out = tmp_path / "play"
-    code = play.main([f"policy={SHIPPED['blind_table2_gait']}", "terrain=flat", "seconds=10",
+    code = play.main([f"policy={SHIPPED[name]}", "terrain=flat", "seconds=10",
                       f"out={out}", "video=false", "command=0.6,0,0"])  # fmt: skip
     assert code == 0
     scalars = json.loads((out / "metrics.json").read_text())["scalars"]
     assert scalars["falls"] == 0 and scalars["flight_share"] < 0.01
     assert scalars["gait_share_trot"] >= 0.8 and scalars["gait_share_three_legged"] == 0.0
     assert scalars["si_lr_duty_factor"] < 0.1 and scalars["si_fh_duty_factor"] < 0.1
+    low, high = GAIT_POLICY_APEX[name]
+    assert low <= scalars["clearance"] <= high
 
 
 def test_the_vision_policy_ships_and_steps_in_numpy():

@@ -58,6 +58,30 @@ def test_gait_experiment_differs_from_its_pair_only_by_the_gait_terms():
     assert swing.ppo == gait.ppo and swing.terrain == gait.terrain and swing.hyper == gait.hyper
 
 
+QUIET_TERMS = ("foot_impact", "joint_power", "orientation", "lin_vel_z")
+
+
+def test_quiet_experiments_differ_from_their_pairs_only_where_they_say():
+    resolve = lambda name: config_lib.resolve(config_lib.compose([f"experiment={name}"]))
+    swing, quiet = resolve("blind_table2_gait_swing"), resolve("blind_table2_gait_quiet")
+    # Each quiet weight is a firmer penalty of the same term, nothing else changes.
+    for term in QUIET_TERMS:
+        assert getattr(quiet.env.reward_weights, term) < getattr(swing.env.reward_weights, term)
+    back = {t: getattr(swing.env.reward_weights, t) for t in QUIET_TERMS}
+    assert dataclasses.replace(quiet.env.reward_weights, **back) == swing.env.reward_weights
+    assert dataclasses.replace(quiet.env, reward_weights=swing.env.reward_weights) == swing.env
+    assert quiet.ppo == swing.ppo and quiet.terrain == swing.terrain and quiet.hyper == swing.hyper
+    # The _dr variant adds the unit-to-unit randomization and the privileged critic alone.
+    dr = resolve("blind_table2_gait_quiet_dr")
+    assert dr.env.privileged_extras and not quiet.env.privileged_extras
+    assert dr.env.randomization == resolve("blind_rough_dr").env.randomization
+    assert dr.env.randomization != quiet.env.randomization
+    same = dataclasses.replace(
+        dr.env, privileged_extras=False, randomization=quiet.env.randomization
+    )
+    assert same == quiet.env
+    assert dr.ppo == quiet.ppo and dr.terrain == quiet.terrain and dr.hyper == quiet.hyper
+
 def test_sweep_expands_to_cartesian_product():
     jobs = config_lib.expand_sweep(["seed=0,1,2", "hyper.learning_rate=1e-3,3e-4", "iterations=5"])
     assert len(jobs) == 6
