@@ -173,9 +173,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
 
-    from catwalk_jax.evaluate.runner import enable_compile_cache
+    from catwalk_jax import compile_cache
 
-    enable_compile_cache()
+    compile_cache.apply(base.train.compile_cache)  # train's key: compile_cache=DIR
     dev = jax.devices()[0]
     print(f"device: {dev.device_kind} ({dev.platform}), jax {jax.__version__}; "
           f"{' '.join(overrides)}; unroll {base.ppo.unroll_length}, "

@@ -26,6 +26,7 @@ import sys
 import time
 from typing import Any, NamedTuple
 
+from catwalk_jax import compile_cache
 from catwalk_jax.deploy import policy_format
 from catwalk_jax.training import checkpoint as ckpt
 from catwalk_jax.training import config as config_lib
@@ -83,6 +84,7 @@ def _plan(overrides: list[str]) -> Plan:
     latest = None
     if resume_dir:
         base = config_lib.load_run_config(resume_dir)
+        base.compile_cache = compile_cache.default_dir()  # this machine's, not the saved one
         rest = [o for o in overrides if not o.startswith(("resume=", "out_dir="))]
         raw = config_lib.compose(rest, base=base)
         raw.resume = resume_dir
@@ -109,9 +111,6 @@ def _plan(overrides: list[str]) -> Plan:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    from catwalk_jax.evaluate.runner import enable_compile_cache
-
-    enable_compile_cache()  # a second run of the same config skips most of the XLA compile
     try:
         trainer.parallel.initialize_distributed()  # before any other JAX call (multi-host runs)
         multirun, overrides = _split_args(argv)
@@ -131,6 +130,8 @@ def main(argv: list[str] | None = None) -> int:
                       f"rewritten; to continue, pass iterations= above {finished_at}",
                       flush=True)
                 continue
+            # A second run of the same static config skips most of the XLA compile.
+            compile_cache.apply(resolved.train.compile_cache)
             summary = trainer.train(resolved, out_dir, resume=resume, raw_cfg=raw)
             if resolved.train.evaluate and "stopped_by_signal" not in summary:
                 _evaluate(resolved.train, out_dir)

@@ -16,7 +16,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from catwalk_jax import cli, cli_paths
+from catwalk_jax import cli, cli_paths, compile_cache
 from catwalk_jax import terrain as terrain_lib
 
 from catwalk_jax.evaluate.report import cmd_label, log, write_outputs
@@ -290,10 +290,6 @@ def _settings_json(settings: EvalSettings, terrain_cfg, level: int) -> dict:
 
 
 def enable_compile_cache() -> None:
-    """Persistent XLA cache (the rollout compile is most of a short evaluation's time)."""
-    import jax
-
-    if not jax.config.jax_compilation_cache_dir:
-        cache = pathlib.Path(os.environ.get("XDG_CACHE_HOME", pathlib.Path.home() / ".cache"))
-        jax.config.update("jax_compilation_cache_dir", str(cache / "catwalk_jax" / "jax"))
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    """Persistent XLA cache (the rollout compile is most of a short evaluation's time), in
+    train's default folder (compile_cache.py)."""
+    compile_cache.apply(compile_cache.default_dir())

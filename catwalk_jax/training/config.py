@@ -19,6 +19,7 @@ from typing import Any, Optional
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from catwalk_jax import compile_cache as cache_lib
 from catwalk_jax import terrain as terrain_lib
 from catwalk_jax.go1 import env_types
 from catwalk_jax.rl import ppo_config
@@ -60,6 +61,11 @@ class TrainConfig:
     out_dir: str = ""  # default: runs/<experiment>-<timestamp>
     resume: str = ""  # a run folder to continue from its last checkpoint
     init_from: str = ""  # a run folder whose learner/ a new run starts from, or a policy .npz
+    # folder of JAX's persistent compile cache: a second run of the same static config loads
+    # its compiled programs. Default: the folder JAX is set to (JAX_COMPILATION_CACHE_DIR), else
+    # $XDG_CACHE_HOME/catwalk_jax/jax (~/.cache/...); empty or null: off. A machine's setting,
+    # not a run's: a resumed run takes this default unless given again.
+    compile_cache: str | None = dataclasses.field(default_factory=cache_lib.default_dir)
     progress: bool = True  # console progress bar
     tensorboard: bool = True
     evaluate: bool = False  # gait evaluation of the final policy (see evaluate.py)
@@ -165,6 +171,7 @@ def resolve(cfg: Any) -> Resolved:
     except config_numbers.NumberError as err:
         raise ConfigError(str(err)) from None
     obj.init_from = locate(obj.init_from)
+    _check_compile_cache(obj.compile_cache)
     section = obj.terrain
     overrides = {f.name: _tuples(getattr(section, f.name))
                  for f in dataclasses.fields(terrain_lib.TerrainConfig)
@@ -180,6 +187,17 @@ def resolve(cfg: Any) -> Resolved:
     except (ValueError, TypeError) as err:
         raise ConfigError(_one_line(err)) from None
     return Resolved(train=obj, env=env_cfg, terrain=terrain_cfg, ppo=ppo_cfg, hyper=hyper)
+
+
+def _check_compile_cache(folder: str | None) -> None:
+    """A cache folder given must be able to hold the cache. The default is not checked: on a
+    machine whose home is read-only, training still runs (JAX warns at each entry it cannot
+    write)."""
+    if not folder or folder == cache_lib.default_dir():
+        return
+    why = cache_lib.problem(folder)
+    if why:
+        raise ConfigError(f"compile_cache={folder!r}: {why}; allowed: {cache_lib.ALLOWED}")
 
 
 def _section(name: str, validate):
@@ -289,6 +307,8 @@ def help_text() -> str:
     top = [(f.name, cli.type_name(TrainConfig, f), cli.show(cli.field_default(f)),
             docs.get(f.name, "")) for f in dataclasses.fields(TrainConfig) if f.name not in groups]
     top[0] = (*top[0][:3], top[0][3] + "; one of: " + ", ".join(experiment_names()))
+    i = next(i for i, row in enumerate(top) if row[0] == "compile_cache")  # a path: too wide
+    top[i] = (*top[i][:2], "per-user", f"{top[i][3]} Here: {cache_lib.default_dir()}")
     parts = ["keys (key=value, OmegaConf/Hydra grammar: lists [a,b], null, true/false):",
              cli.format_rows(top), ""]
     for prefix, cls, about in SECTIONS:
