@@ -28,8 +28,9 @@ from catwalk_jax.deploy import policy_format
 
 POLICY_DIR = pathlib.Path(__file__).resolve().parents[1] / "catwalk_jax" / "policies"
 def portable_config(text: str, name: str) -> str:
-    """The run's config.yaml without the training machine's paths: out_dir becomes runs/NAME
-    and an absolute init_from keeps its path from catwalk_jax/ on (or its file name)."""
+    """The run's config.yaml without the training machine's paths: out_dir becomes runs/NAME,
+    an absolute init_from keeps its path from catwalk_jax/ on (or its file name) and the
+    compile cache folder is left out."""
     def init_from(m: re.Match) -> str:
         path = m.group(1)
         if not path.startswith("/"):
@@ -37,6 +38,8 @@ def portable_config(text: str, name: str) -> str:
         tail = path[path.find("catwalk_jax/"):] if "catwalk_jax/" in path else pathlib.Path(path).name
         return f"init_from: {tail}"
     text = re.sub(r"^out_dir: .*$", f"out_dir: runs/{name}", text, flags=re.M)
+    # The compile cache folder is the training machine's; without the key, a user's default.
+    text = re.sub(r"^compile_cache: .*\n", "", text, flags=re.M)
     return re.sub(r"^init_from: (.+)$", init_from, text, flags=re.M)
 
 

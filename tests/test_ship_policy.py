@@ -132,7 +132,8 @@ def test_ship_continued_from_a_bad_file_is_one_line_and_writes_nothing(run_dir, 
 
 def test_shipped_config_keeps_no_machine_paths():
     text = ("experiment: isaaclab_like\nout_dir: /scratch/job7/runs/isaaclab_like\n"
-            "init_from: /scratch/job7/src/catwalk_jax/policies/isaaclab_like.npz\nseed: 0\n")
+            "init_from: /scratch/job7/src/catwalk_jax/policies/isaaclab_like.npz\n"
+            "compile_cache: /home/job7/.cache/catwalk_jax/jax\nseed: 0\n")
     shipped = ship_policy.portable_config(text, "isaaclab_like")
     assert shipped == ("experiment: isaaclab_like\nout_dir: runs/isaaclab_like\n"
                        "init_from: catwalk_jax/policies/isaaclab_like.npz\nseed: 0\n")
