@@ -173,6 +173,19 @@ def test_gait_terms_on_constructed_contact_patterns():
     assert t("foot_impact", **kw) == pytest.approx(1.0)
     # Apex miss |clearance - 0.06| times horizontal speed, airborne feet only.
     assert t("swing_height", **kw) == pytest.approx(0.05 * 5.0 + 0.04 * 1.0 + 0.05 * 1.0)
+    # Descent beyond clearance / 0.04 s: foot 0 may fall at 0.25 m/s (1 m/s over), foot 1 at
+    # 2.5 m/s (within), foot 2 rises, foot 3 is down.
+    assert t("landing_speed", **kw) == pytest.approx(0.75**2)
+    slow = rw.RewardShape(landing_time=0.1)  # a longer time to contact allows less speed
+    assert float(rw.TERMS["landing_speed"](_inputs(**kw), slow)) == pytest.approx(0.9**2 + 1.0)
+
+
+def test_gait_term_shapes_outside_their_range_are_one_line_errors():
+    with pytest.raises(ValueError, match="and landing_time=0.0 > 0"):
+        env_types.EnvConfig(landing_time=0.0).validate()
+    with pytest.raises(ValueError, match="impact_height=-0.01"):
+        env_types.EnvConfig(impact_height=-0.01).validate()
+    env_types.EnvConfig(landing_time=0.02, impact_height=0.0).validate()
 
 
 def test_gait_terms_are_mirror_invariant():
@@ -190,7 +203,8 @@ def test_gait_terms_are_mirror_invariant():
         )  # fmt: skip
         for perm in ([1, 0, 3, 2], [2, 3, 0, 1]):
             swapped = {k: v[jnp.array(perm)] for k, v in feet.items()}
-            for name in ("trot_contact", "airborne", "short_swing", "foot_impact", "swing_height"):
+            for name in ("trot_contact", "airborne", "short_swing", "foot_impact", "swing_height",
+                         "landing_speed"):
                 a = float(rw.TERMS[name](_inputs(**feet), shape))
                 b = float(rw.TERMS[name](_inputs(**swapped), shape))
                 assert a == pytest.approx(b, abs=1e-6), (name, perm)

@@ -35,7 +35,8 @@ def test_vision_rough_triples_tracking_weights():
     assert vision.tracking_ang_vel == pytest.approx(3 * base.tracking_ang_vel)
 
 
-GAIT_TERMS = ("trot_contact", "airborne", "short_swing", "foot_impact", "swing_height")
+GAIT_TERMS = ("trot_contact", "airborne", "short_swing", "foot_impact", "swing_height",
+              "landing_speed")
 
 
 def test_gait_experiment_differs_from_its_pair_only_by_the_gait_terms():
@@ -56,6 +57,12 @@ def test_gait_experiment_differs_from_its_pair_only_by_the_gait_terms():
     no_swing = dataclasses.replace(swing.env.reward_weights, swing_height=0.0)
     assert dataclasses.replace(swing.env, reward_weights=no_swing) == gait.env
     assert swing.ppo == gait.ppo and swing.terrain == gait.terrain and swing.hyper == gait.hyper
+    # blind_table2_gait_landing adds the sixth to blind_table2_gait_swing, nothing else.
+    landing = resolve("blind_table2_gait_landing")
+    assert landing.env.reward_weights.landing_speed < 0.0
+    no_landing = dataclasses.replace(landing.env.reward_weights, landing_speed=0.0)
+    assert dataclasses.replace(landing.env, reward_weights=no_landing) == swing.env
+    assert (landing.ppo, landing.terrain, landing.hyper) == (swing.ppo, swing.terrain, swing.hyper)
 
 
 QUIET_TERMS = ("foot_impact", "joint_power", "orientation", "lin_vel_z")

@@ -37,7 +37,7 @@ def _params(cfg: EnvConfig, static: EnvStatic, mjx_model, data0, terrain_map) ->
         reward_shape=rw.RewardShape(
             tracking_sigma=f(cfg.tracking_sigma), base_height_target=f(cfg.base_height_target),
             swing_time_target=f(cfg.swing_time_target), impact_height=f(cfg.impact_height),
-            swing_height_target=f(cfg.swing_height_target),
+            swing_height_target=f(cfg.swing_height_target), landing_time=f(cfg.landing_time),
         ),
         default_pose=f(go1.DEFAULT_POSE), torque_limits=f(go1.TORQUE_LIMITS),
         action_scale=f(cfg.action_scale), kp=f(cfg.kp), kd=f(cfg.kd),

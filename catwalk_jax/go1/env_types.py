@@ -88,6 +88,7 @@ class EnvConfig:
     swing_time_target: float = 0.2  # s (the `short_swing` gait term)
     impact_height: float = 0.03  # m (the `foot_impact` gait term)
     swing_height_target: float = 0.06  # m (the `swing_height` gait term)
+    landing_time: float = 0.04  # s, shortest time to contact (the `landing_speed` gait term)
     randomization: dr_lib.RandomizationConfig = dataclasses.field(
         default_factory=dr_lib.RandomizationConfig
     )
@@ -150,6 +151,12 @@ class EnvConfig:
             (self.max_init_level >= 0, "max_init_level must be >= 0"),
             (self.scan_clip[0] < self.scan_clip[1], "scan_clip must be (low, high)"),
             (-1.0 <= self.tilt_gravity_z <= 1.0, "tilt_gravity_z in [-1, 1]"),
+            (
+                self.swing_time_target >= 0 and self.impact_height >= 0
+                and self.landing_time > 0,
+                f"swing_time_target={self.swing_time_target} and impact_height="
+                f"{self.impact_height} must be >= 0 and landing_time={self.landing_time} > 0",
+            ),
             (
                 len(r.latency_probs) == dr_lib.MAX_LATENCY_STEPS + 1
                 and min(r.latency_probs) >= 0 and sum(r.latency_probs) > 0,

@@ -1,4 +1,4 @@
-"""Reward terms of the paper's Table I, and five gait terms beyond it (weight 0 unless a config
+"""Reward terms of the paper's Table I, and six gait terms beyond it (weight 0 unless a config
 sets one), as small pure functions of a `RewardInputs` record.
 
 Convention (legged_gym's, which the paper's weights follow): the per-step reward is
@@ -20,7 +20,8 @@ walk-these-ways, Margolis & Agrawal 2022, without its clock), `airborne` penalis
 `short_swing` penalises swings shorter than a target (legged_gym's `feet_air_time`, one-sided
 so that a leg held up earns nothing), `foot_impact` penalises the downward speed of a foot
 about to land (quiet footfalls, Watanabe et al. 2025), `swing_height` penalises a swing apex
-away from a target (MuJoCo Playground's `feet_clearance`). All five are left/right and
+away from a target (MuJoCo Playground's `feet_clearance`), `landing_speed` penalises a descent
+too fast for the foot's height (a time to contact below a minimum). All six are left/right and
 fore/hind mirror-invariant, so symmetry augmentation stays exact.
 """
 
@@ -100,6 +101,7 @@ class RewardWeights:
     short_swing: float = 0.0
     foot_impact: float = 0.0
     swing_height: float = 0.0
+    landing_speed: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
         return dataclasses.asdict(self)
@@ -115,6 +117,7 @@ class RewardShape:
       swing_time_target: s, the shortest swing `short_swing` leaves unpenalised.
       impact_height: m, a descending airborne foot below this clearance counts as landing.
       swing_height_target: m, the swing apex `swing_height` asks for.
+      landing_time: s, the shortest time to contact `landing_speed` leaves unpenalised.
     """
 
     tracking_sigma: jax.Array | float = 0.25
@@ -122,6 +125,7 @@ class RewardShape:
     swing_time_target: jax.Array | float = 0.2
     impact_height: jax.Array | float = 0.03
     swing_height_target: jax.Array | float = 0.06
+    landing_time: jax.Array | float = 0.04
 
 
 # Below this commanded speed (m/s, or rad/s of yaw) a gait term is off: standing still is no
@@ -228,6 +232,15 @@ def swing_height(x: RewardInputs, p: RewardShape) -> jax.Array:
     return jnp.sum(jnp.where(x.foot_contact, 0.0, miss))
 
 
+def landing_speed(x: RewardInputs, p: RewardShape) -> jax.Array:
+    # Penalise, for airborne feet, the squared downward speed beyond clearance / landing_time:
+    # a foot may fall fast high up but must slow down as it nears the ground (a time to contact
+    # of at least landing_time, Lee's tau), where foot_impact taxes all speed below a height.
+    allowed = jnp.maximum(x.foot_clearance, 0.0) / p.landing_time
+    excess = jnp.maximum(-x.foot_vel[:, 2] - allowed, 0.0)
+    return jnp.sum(jnp.where(x.foot_contact, 0.0, jnp.square(excess)))
+
+
 TermFn = Callable[[RewardInputs, "RewardShape"], jax.Array]
 
 TERMS: dict[str, TermFn] = {
@@ -247,6 +260,7 @@ TERMS: dict[str, TermFn] = {
     "short_swing": short_swing,
     "foot_impact": foot_impact,
     "swing_height": swing_height,
+    "landing_speed": landing_speed,
 }
 assert set(TERMS) == set(RewardWeights().as_dict()), "every weight needs a term and vice versa"
 
