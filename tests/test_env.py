@@ -181,10 +181,12 @@ def test_gait_terms_on_constructed_contact_patterns():
 
 
 def test_gait_term_shapes_outside_their_range_are_one_line_errors():
-    with pytest.raises(ValueError, match="and landing_time=0.0 > 0"):
+    with pytest.raises(ValueError, match="landing_time=0.0 must be > 0"):
         env_types.EnvConfig(landing_time=0.0).validate()
-    with pytest.raises(ValueError, match="impact_height=-0.01"):
+    with pytest.raises(ValueError, match="impact_height=-0.01 must be >= 0"):
         env_types.EnvConfig(impact_height=-0.01).validate()
+    with pytest.raises(ValueError, match="swing_time_target=-0.1 must be >= 0"):
+        env_types.EnvConfig(swing_time_target=-0.1).validate()
     env_types.EnvConfig(landing_time=0.02, impact_height=0.0).validate()
 
 

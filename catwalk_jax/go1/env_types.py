@@ -151,12 +151,10 @@ class EnvConfig:
             (self.max_init_level >= 0, "max_init_level must be >= 0"),
             (self.scan_clip[0] < self.scan_clip[1], "scan_clip must be (low, high)"),
             (-1.0 <= self.tilt_gravity_z <= 1.0, "tilt_gravity_z in [-1, 1]"),
-            (
-                self.swing_time_target >= 0 and self.impact_height >= 0
-                and self.landing_time > 0,
-                f"swing_time_target={self.swing_time_target} and impact_height="
-                f"{self.impact_height} must be >= 0 and landing_time={self.landing_time} > 0",
-            ),
+            (self.swing_time_target >= 0,
+             f"swing_time_target={self.swing_time_target} must be >= 0"),
+            (self.impact_height >= 0, f"impact_height={self.impact_height} must be >= 0"),
+            (self.landing_time > 0, f"landing_time={self.landing_time} must be > 0"),
             (
                 len(r.latency_probs) == dr_lib.MAX_LATENCY_STEPS + 1
                 and min(r.latency_probs) >= 0 and sum(r.latency_probs) > 0,
