@@ -22,9 +22,11 @@ from omegaconf.errors import OmegaConfBaseException
 from catwalk_jax import compile_cache as cache_lib
 from catwalk_jax import terrain as terrain_lib
 from catwalk_jax.go1 import env_types
+from catwalk_jax.rl import distill as distill_lib
 from catwalk_jax.rl import ppo_config
 from catwalk_jax.rl import symmetry as symmetry_ppo
 from catwalk_jax.training import config_numbers
+from catwalk_jax.training import teacher as teacher_lib
 
 PROJECT_DIR = Path(__file__).resolve().parents[2]
 EXPERIMENTS_DIR = PROJECT_DIR / "experiments"
@@ -83,6 +85,9 @@ class TrainConfig:
     terrain: TerrainSection = dataclasses.field(default_factory=TerrainSection)  # type: ignore[valid-type]
     ppo: ppo_config.PPOConfig = dataclasses.field(default_factory=ppo_config.PPOConfig)
     hyper: ppo_config.PPOHyper = dataclasses.field(default_factory=ppo_config.PPOHyper)
+    # DAgger distillation of a teacher policy file into the vision student instead of PPO
+    # (dagger.py, experiment=vision_distill); null: PPO.
+    distill: Optional[distill_lib.DistillConfig] = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,6 +99,7 @@ class Resolved:
     terrain: terrain_lib.TerrainConfig
     ppo: ppo_config.PPOConfig
     hyper: ppo_config.PPOHyper
+    distill: distill_lib.DistillConfig | None = None
 
 
 def experiment_names() -> list[str]:
@@ -184,9 +190,26 @@ def resolve(cfg: Any) -> Resolved:
         env_cfg = _tuples(obj.env)
         if hasattr(env_cfg, "validate"):
             env_cfg = env_cfg.validate()
+        distill_cfg = _distill(obj, env_cfg, ppo_cfg)
     except (ValueError, TypeError) as err:
         raise ConfigError(_one_line(err)) from None
-    return Resolved(train=obj, env=env_cfg, terrain=terrain_cfg, ppo=ppo_cfg, hyper=hyper)
+    return Resolved(train=obj, env=env_cfg, terrain=terrain_cfg, ppo=ppo_cfg, hyper=hyper,
+                    distill=distill_cfg)
+
+
+def _distill(obj: TrainConfig, env_cfg, ppo_cfg) -> distill_lib.DistillConfig | None:
+    """The checked distillation section, or None for a PPO run: the student must be the
+    vision actor, and the teacher a readable policy file that fits this env."""
+    if obj.distill is None:
+        return None
+    cfg = dataclasses.replace(obj.distill, teacher=locate(obj.distill.teacher))
+    cfg = _section("distill", cfg.validate)
+    if ppo_cfg.vision is None:
+        raise ValueError(f"distill: the student is the vision policy (ppo.vision), "
+                         f"experiment={obj.experiment} trains the mlp actor; allowed: "
+                         f"experiment=vision_distill or a config with ppo.vision")
+    teacher_lib.read(cfg.teacher, env_cfg)
+    return cfg
 
 
 def _check_compile_cache(folder: str | None) -> None:
@@ -260,6 +283,8 @@ SECTIONS = (
     ("ppo", ppo_config.PPOConfig, "static PPO sizes and code paths (a change recompiles)"),
     ("hyper", ppo_config.PPOHyper, "traced hyperparameters (sweepable without a recompile)"),
     ("env", env_types.EnvConfig, "the Go1 env"),
+    ("distill", distill_lib.DistillConfig, "DAgger teacher-student distillation "
+     "(experiment=vision_distill; null: PPO)"),
 )
 
 
@@ -303,7 +328,7 @@ def help_text() -> str:
     from catwalk_jax import cli
 
     docs = cli.field_docs(TrainConfig)
-    groups = {"env", "terrain", "ppo", "hyper"}
+    groups = {"env", "terrain", "ppo", "hyper", "distill"}
     top = [(f.name, cli.type_name(TrainConfig, f), cli.show(cli.field_default(f)),
             docs.get(f.name, "")) for f in dataclasses.fields(TrainConfig) if f.name not in groups]
     top[0] = (*top[0][:3], top[0][3] + "; one of: " + ", ".join(experiment_names()))

@@ -78,6 +78,8 @@ RANGES: dict[str, Range] = {
     "hyper.max_lr": POSITIVE,
     "hyper.estimator_coef": NON_NEGATIVE,
     "hyper.mirror_loss_coef": NON_NEGATIVE,
+    "distill.beta": UNIT,
+    "distill.beta_iterations": NON_NEGATIVE,
     "env.control_dt": POSITIVE,
     "env.physics_dt": POSITIVE,
     "env.episode_length_s": POSITIVE,

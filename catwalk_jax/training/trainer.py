@@ -34,6 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from catwalk_jax import dagger
 from catwalk_jax import env as env_lib
 from catwalk_jax import networks as nets
 from catwalk_jax import ppo
@@ -43,7 +44,7 @@ from catwalk_jax.rl import actor_critic, ppo_config
 from catwalk_jax.rl import symmetry as rl_symmetry
 from catwalk_jax.training import checkpoint as ckpt
 from catwalk_jax.training import config as config_lib
-from catwalk_jax.training import memory, parallel, run_folder, stopping, warm_start
+from catwalk_jax.training import memory, parallel, run_folder, stopping, teacher, warm_start
 from catwalk_jax.training.config import ConfigError
 
 
@@ -84,16 +85,24 @@ class _Traced:
 
 @functools.lru_cache(maxsize=2)
 def _traced(env_cfg, terrain_cfg, ppo_cfg, seed: int, num_seeds: int,
-            axis_name: str | None) -> _Traced:
+            axis_name: str | None, distill_cfg=None) -> _Traced:
     """The env and the jitted functions of one static config. PPO's hyperparameters are traced
     (they live in TrainState), so the runs of a sweep over `hyper.*` in one process share these
-    and their compiled chunks: only the first run traces MJX and compiles."""
+    and their compiled chunks: only the first run traces MJX and compiles. With `distill_cfg`
+    the train step is dagger.py's (the teacher read from its file here)."""
     env = _make_env(env_cfg, terrain_cfg, seed)
     reset_fn, step_fn = env_lib.bind(env)
-    # The Go1's left/right mirror (symmetry options, train/mirror_loss); blind actors only.
-    mirror = go1_symmetry.go1_mirror() if ppo_cfg.vision is None else None
-    init_one, train_step = ppo.make_train_step(reset_fn, step_fn, ppo_cfg, action_size=12,
-                                               axis_name=axis_name, mirror=mirror)
+    if distill_cfg is not None:
+        if axis_name is not None:
+            raise ConfigError("distill: runs on one device; allowed: num_devices=1")
+        init_one, train_step, _ = dagger.make_distill_step(
+            reset_fn, step_fn, ppo_cfg, distill_cfg,
+            teacher.load(distill_cfg.teacher, env_cfg, ppo_cfg.batch_size), action_size=12)
+    else:
+        # The Go1's left/right mirror (symmetry options, train/mirror_loss); blind actors only.
+        mirror = go1_symmetry.go1_mirror() if ppo_cfg.vision is None else None
+        init_one, train_step = ppo.make_train_step(reset_fn, step_fn, ppo_cfg, action_size=12,
+                                                   axis_name=axis_name, mirror=mirror)
     if num_seeds > 1:
         train_step = jax.vmap(train_step)
     policy_fn = actor_critic.make_policy(ppo_cfg, nets.env_sizes(reset_fn, 12))
@@ -104,7 +113,7 @@ def build(resolved: config_lib.Resolved, axis_name: str | None = None) -> Traine
     """`axis_name`: build the train step for `parallel.make_sharded_train_chunk`."""
     num_seeds = resolved.train.num_seeds
     traced = _traced(resolved.env, resolved.terrain, resolved.ppo, resolved.train.seed,
-                     num_seeds, axis_name)
+                     num_seeds, axis_name, resolved.distill)
     init_one, hyper = traced.init_one, resolved.hyper
     if num_seeds > 1:
         batched_hyper = ppo_config.batch_hyper(hyper, num_seeds)
@@ -297,7 +306,8 @@ def train(resolved: config_lib.Resolved, out_dir: str, resume: bool = False,
                 steady_steps += k * resolved.ppo.batch_size * cfg.num_seeds
                 steady_s += elapsed
             metrics["train/sps"] = k * resolved.ppo.batch_size * cfg.num_seeds / elapsed
-            bad = [n for n in ("train/total_loss", "train/policy_loss", "train/value_loss")
+            bad = [n for n in ("train/total_loss", "train/policy_loss", "train/value_loss",
+                               "train/action_loss")
                    if n in metrics and not math.isfinite(metrics[n])]
             if not finite or bad:
                 raise NonFiniteError(
