@@ -39,7 +39,7 @@ ppo:
   num_envs: 4096
   num_minibatches: 4    # minibatches of 1024 whole env sequences
   num_epochs: 5
-  init_std: 0.3         # never trained by the regression: the exported std a PPO continuation starts from
+  init_std: 0.3         # untrained by the regression: the std a PPO continuation starts from
   vision:
     conv_channels: [16, 32, 32]
     conv_kernels: [5, 3, 3]

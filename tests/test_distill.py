@@ -19,7 +19,7 @@ from catwalk_jax import networks as nets
 from catwalk_jax.deploy import policy as deploy
 from catwalk_jax.deploy import policy_file
 from catwalk_jax.go1 import env_types
-from catwalk_jax.rl import distill
+from catwalk_jax.rl import distill, losses
 from catwalk_jax.rl import normalization as norm
 from catwalk_jax.rl import ppo_config
 from catwalk_jax.rl.contract import Observation
@@ -80,7 +80,8 @@ def teachers(tmp_path_factory):
 @pytest.fixture(scope="module")
 def built(teachers):
     """(resolved, DistillSteps, teacher, jitted collect) of the tiny config, blind teacher."""
-    resolved = config_lib.resolve(config_lib.compose(TINY + [f"distill.teacher={teachers['blind']}"]))
+    overrides = TINY + [f"distill.teacher={teachers['blind']}"]
+    resolved = config_lib.resolve(config_lib.compose(overrides))
     reset_fn, step_fn = env_lib.bind(trainer_lib.make_env(resolved))
     teacher = teacher_lib.load(teachers["blind"], resolved.env, resolved.ppo.batch_size)
     steps = dagger.make_distill_step(reset_fn, step_fn, resolved.ppo, resolved.distill, teacher, 12)
@@ -170,8 +171,6 @@ def test_loss_is_zero_on_the_students_own_actions_and_falls_on_the_teachers(buil
 
 def _unrolled(actor, params, normalizer, batch, ppo_cfg):
     """The student's means re-unrolled over `batch` as distill_loss computes them."""
-    from catwalk_jax.rl import losses
-
     obs = losses.normalize_obs(ppo_cfg, normalizer, batch.obs)
     done = batch.terminated | batch.truncated
     starts = jnp.concatenate([jnp.zeros_like(done[:1]), done[:-1]])
@@ -217,8 +216,8 @@ def test_cli_trains_exports_a_recurrent_student_and_continues_it(teachers, tmp_p
 
 
 def test_vision_distill_trains_vision_roughs_student_in_vision_roughs_world():
-    resolve = lambda name: config_lib.resolve(config_lib.compose([f"experiment={name}"]))  # noqa: E731
-    student, ppo_run = resolve("vision_distill"), resolve("vision_rough")
+    student, ppo_run = (config_lib.resolve(config_lib.compose([f"experiment={name}"]))
+                        for name in ("vision_distill", "vision_rough"))
     assert student.env == ppo_run.env and student.terrain == ppo_run.terrain
     assert student.ppo.vision == ppo_run.ppo.vision and student.ppo.num_envs == ppo_run.ppo.num_envs
     assert ppo_run.distill is None and student.distill.beta == 1.0
