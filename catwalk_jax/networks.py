@@ -150,22 +150,32 @@ def make_mlp_actor(
     activation: str = "elu",
     init_std: float = 1.0,
     std_mode: str = "log",
+    critic_prefix: int = 0,
 ) -> ActorNetwork:
-    """Feed-forward Gaussian actor reading `obs.policy`."""
+    """Feed-forward Gaussian actor reading `obs.policy`, or with `critic_prefix` N > 0 the
+    first N entries of the privileged `obs.critic` (a privileged teacher's input)."""
     if activation not in ACTIVATIONS:
         raise ValueError(f"activation={activation!r} is not one of {sorted(ACTIVATIONS)}")
     if std_mode not in STD_MODES:
         raise ValueError(f"std_mode={std_mode!r} is not one of {STD_MODES}")
     module = GaussianActor(tuple(hidden_sizes), action_size, activation, init_std, std_mode)
 
+    def actor_input(obs: Observation) -> jax.Array:
+        if not critic_prefix:
+            return obs.policy
+        if obs.critic.shape[-1] < critic_prefix:
+            raise ValueError(f"the actor reads obs.critic[..., :{critic_prefix}], the env's "
+                             f"critic observation has {obs.critic.shape[-1]} entries")
+        return obs.critic[..., :critic_prefix]
+
     def init(key: jax.Array, obs: Observation) -> Params:
-        return module.init(key, obs.policy)
+        return module.init(key, actor_input(obs))
 
     def init_carry(batch_shape: tuple[int, ...]) -> jax.Array:
         return jnp.zeros(tuple(batch_shape) + (0,), jnp.float32)
 
     def apply(params: Params, carry: jax.Array, obs: Observation):
-        return carry, module.apply(params, obs.policy)
+        return carry, module.apply(params, actor_input(obs))
 
     return ActorNetwork(init=init, init_carry=init_carry, apply=apply)
 
@@ -194,10 +204,13 @@ def make_actor_critic(
     activation: str = "elu",
     init_std: float = 1.0,
     std_mode: str = "log",
+    actor_critic_prefix: int = 0,
 ) -> ActorCritic:
-    """The feed-forward asymmetric actor-critic."""
+    """The feed-forward asymmetric actor-critic (the actor reading obs.policy, or the first
+    `actor_critic_prefix` entries of obs.critic)."""
     return ActorCritic(
-        actor=make_mlp_actor(sizes.action, actor_hidden_sizes, activation, init_std, std_mode),
+        actor=make_mlp_actor(sizes.action, actor_hidden_sizes, activation, init_std, std_mode,
+                             actor_critic_prefix),
         critic=make_mlp_critic(critic_hidden_sizes, activation),
     )
 

@@ -43,7 +43,8 @@ def test_gait_experiment_differs_from_its_pair_only_by_the_gait_terms():
     resolve = lambda name: config_lib.resolve(config_lib.compose([f"experiment={name}"]))
     pair, gait = resolve("blind_table2_symmetric"), resolve("blind_table2_gait")
     for name in config_lib.experiment_names():
-        if not name.startswith("blind_table2_gait"):  # the others keep the paper's terms only
+        # The others keep the paper's terms only (scan_table2 is the swing recipe's scan twin).
+        if not name.startswith("blind_table2_gait") and name != "scan_table2":
             weights = resolve(name).env.reward_weights
             assert all(getattr(weights, t) == 0.0 for t in GAIT_TERMS), name
     assert sum(getattr(gait.env.reward_weights, t) != 0.0 for t in GAIT_TERMS) == 4
@@ -63,6 +64,15 @@ def test_gait_experiment_differs_from_its_pair_only_by_the_gait_terms():
     no_landing = dataclasses.replace(landing.env.reward_weights, landing_speed=0.0)
     assert dataclasses.replace(landing.env, reward_weights=no_landing) == swing.env
     assert (landing.ppo, landing.terrain, landing.hyper) == (swing.ppo, swing.terrain, swing.hyper)
+
+
+def test_scan_table2_is_the_swing_recipe_with_the_scan_actor():
+    resolve = lambda name: config_lib.resolve(config_lib.compose([f"experiment={name}"]))
+    scan, swing = resolve("scan_table2"), resolve("blind_table2_gait_swing")
+    assert scan.ppo.actor_input == "privileged_scan" and swing.ppo.actor_input == "policy"
+    assert dataclasses.replace(scan.ppo, actor_input="policy") == swing.ppo
+    assert (scan.env, scan.terrain, scan.hyper) == (swing.env, swing.terrain, swing.hyper)
+    assert scan.train.iterations == swing.train.iterations
 
 
 QUIET_TERMS = ("foot_impact", "joint_power", "orientation", "lin_vel_z")

@@ -1,5 +1,7 @@
 """The C MuJoCo side of play: the scene (the training env's build of the policy's terrain,
-model and spawn tile), sensing and the 48-d observation from MjData, and the control loop
+model and spawn tile), sensing and the policy's observation from MjData (the 48-d
+proprioception, and for a privileged-scan policy the height scan after it, read off the
+model's heightfield by deploy/height_scan.py), and the control loop
 (`Runner`: one policy call per control_dt, the PD law at every mj_step; `run_loop`,
 `run_viewer`). play.py is its command line; evaluate/robustness.py runs its loop on model
 variants.
@@ -21,10 +23,12 @@ import numpy as np
 
 from catwalk_jax import cli
 from catwalk_jax import terrain as terrain_lib
-from catwalk_jax.deploy import depth_camera, model_variants
+from catwalk_jax.deploy import depth_camera, height_scan, model_variants
 from catwalk_jax.deploy import viewer as viewer_lib
 from catwalk_jax.deploy.observation import build_observation
 from catwalk_jax.deploy.policy import Policy
+from catwalk_jax.deploy.policy_format import reads_height_scan
+from catwalk_jax.deploy.terrain_rays import HeightGrid
 from catwalk_jax.evaluate import rollout
 from catwalk_jax.go1 import build as env_build
 from catwalk_jax.go1 import sensing
@@ -155,14 +159,22 @@ def _quat_to_mat(q: np.ndarray) -> np.ndarray:
                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
-def observation(meta: dict, qpos, qvel, command, last_action) -> np.ndarray:
+def observation(meta: dict, qpos, qvel, command, last_action,
+                grid: HeightGrid | None = None) -> np.ndarray:
     """The env's noise-free policy observation [48] from MuJoCo qpos [19] and qvel [18]: the
     free joint's world-frame linear velocity turned into the body frame, its body-frame angular
-    velocity as the gyro, gravity from the quaternion (sensing.base_frame's conventions)."""
+    velocity as the gyro, gravity from the quaternion (sensing.base_frame's conventions).
+    With a heightfield `grid` (a privileged-scan policy), [48 + 187]: the height scan after
+    it, clipped to the header's obs_clip as the env clips its privileged observation."""
     qpos, qvel = np.asarray(qpos, np.float64), np.asarray(qvel, np.float64)
     lin_vel = _quat_to_mat(qpos[3:7]).T @ qvel[:3]
-    return build_observation(meta, lin_vel, qvel[3:6], qpos[3:7], command, qpos[7:19],
-                             qvel[6:18], last_action)  # fmt: skip
+    obs = build_observation(meta, lin_vel, qvel[3:6], qpos[3:7], command, qpos[7:19],
+                            qvel[6:18], last_action)  # fmt: skip
+    if grid is None:
+        return obs
+    scan = height_scan.height_scan(meta, grid, qpos)
+    clip = meta.get("obs_clip")
+    return np.concatenate([obs, scan if clip is None else np.clip(scan, -clip, clip)])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -196,6 +208,9 @@ class Runner:
         self.foot_of_geom = {g: i for i, g in enumerate(self.static.ids.foot_geoms)}
         self.recurrent = bool(policy.meta.get("recurrent"))
         self.camera = make_camera(scene, policy, self.model)
+        # A privileged-scan policy reads the ground under it off the model's heightfield.
+        self.grid = (HeightGrid.from_model(self.model, self.static.ids.terrain_geom)
+                     if reads_height_scan(policy.meta) else None)  # fmt: skip
         self.state = None  # the GRU state of a recurrent policy
         self.reset()
 
@@ -244,7 +259,7 @@ class Runner:
         Returns (signals dict of the step, fell, out of bounds); the caller respawns.
         """
         pol, d = self.policy, self.data
-        obs = observation(pol.meta, d.qpos, d.qvel, command, self.last_action)
+        obs = observation(pol.meta, d.qpos, d.qvel, command, self.last_action, self.grid)
         action = pol.clip_action(self._act(obs))
         target = pol.joint_targets(self.delay.push(action))  # the observation keeps `action`
         for _ in range(self.n_substeps):
@@ -261,7 +276,8 @@ class Runner:
         return sig, self._fell(sig), self._out_of_bounds()
 
     def _act(self, obs: np.ndarray) -> np.ndarray:
-        """The policy's action for obs [48]; a recurrent one also reads the camera's frame and
+        """The policy's action for obs [48] ([235] with the scan); a recurrent one also reads
+        the camera's frame and
         carries its state on."""
         if not self.recurrent:
             return self.policy.act(obs)

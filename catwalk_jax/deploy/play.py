@@ -15,7 +15,8 @@ The sim-to-sim check: the policy, trained in MJX, runs in C MuJoCo, whose constr
 heightfield collision are separate implementations. All else is the training env's own
 (rollout.make_eval_env: the policy's EnvConfig without noise, randomization or pushes): Go1
 model, terrain map, spawn rule, sensing (sensing.sense, heightmap body contact), the 48-d
-observation (observation.build_observation on qpos/qvel, as go1/observation.observe), one
+observation (observation.build_observation on qpos/qvel, as go1/observation.observe; a
+privileged-scan policy also reads the 187-point height scan, deploy/height_scan.py), one
 policy call per control_dt and the PD law recomputed at every mj_step (0.004 s), with the file's
 gains, scale and clip. The C physics is the accurate one by default (physics=accurate: >= 10 Newton
 iterations, where training's MJX takes 1, and 0.5 s standing under PD at the default pose
@@ -61,9 +62,10 @@ from catwalk_jax.deploy.mujoco_sim import (
     spawn_tile,
 )
 from catwalk_jax.deploy.policy import NonFiniteActionError, Policy
-from catwalk_jax.deploy.policy_format import PolicyFileError
+from catwalk_jax.deploy.policy_format import PolicyFileError, reads_height_scan
 from catwalk_jax.evaluate import rollout
 from catwalk_jax.go1 import model as go1
+from catwalk_jax.go1.env_types import NUM_SCAN
 
 EXIT_USAGE = cli.EXIT_USAGE
 EXIT_NON_FINITE = 3
@@ -79,7 +81,7 @@ SPEC = cli.Spec(
     "vs MJX.",
     keys=(
         cli.Key("policy", cli.STR, help="an exported policy.npz or policy.onnx (48-observation "
-                "Go1 MLP or recurrent vision policy)",
+                "Go1 MLP, 235 with the height scan, or recurrent vision policy)",
                 required=True, metavar="FILE"),
         cli.Key("terrain", cli.STR, "flat", "terrain preset", choices=tuple(terrain_lib.PRESETS)),
         cli.Key("seconds", cli.FLOAT, None, "simulated time", range=cli.POSITIVE,
@@ -168,8 +170,10 @@ def load_policy(path: str) -> Policy:
     policy = read_policy_file(path)
     if policy.meta.get("recurrent"):
         depth_camera.header_camera(policy.meta, path)  # the camera it reads: in its header
-    if tuple(policy.meta["joint_names"]) != go1.JOINT_NAMES or policy.obs_size != 48:
-        raise PolicyFileError(f"{path}: not a 48-observation Go1 policy in Unitree joint order")
+    want = 48 + (NUM_SCAN if reads_height_scan(policy.meta) else 0)
+    if tuple(policy.meta["joint_names"]) != go1.JOINT_NAMES or policy.obs_size != want:
+        raise PolicyFileError(f"{path}: not a {want}-observation Go1 policy in Unitree joint "
+                              f"order (48 proprioception, 235 with the height scan)")
     return policy
 
 

@@ -29,10 +29,12 @@ from typing import Any
 import jax
 import numpy as np
 
+from catwalk_jax import terrain as terrain_lib
 from catwalk_jax.deploy import policy as deploy
 from catwalk_jax.deploy import policy_format
 from catwalk_jax.deploy.onnx_policy import onnx_beside
 from catwalk_jax.go1 import model as go1
+from catwalk_jax.rl import actor_critic
 
 OBS_LAYOUT = (
     ("base_lin_vel", 3, "m/s, body frame"),
@@ -42,6 +44,13 @@ OBS_LAYOUT = (
     ("joint_pos_minus_default", 12, "rad, joint order of joint_names"),
     ("joint_vel", 12, "rad/s"),
     ("previous_action", 12, "previous step's action, clipped to +-action_clip"),
+)
+# A privileged-scan actor's input (ppo.actor_input=privileged_scan): the layout above without
+# noise, then the height scan (go1/observation.py).
+SCAN_LAYOUT = (
+    ("height_scan", len(terrain_lib.SCAN_X) * len(terrain_lib.SCAN_Y),
+     "m, base z minus ground z under the scan_x x scan_y grid (x forward, y left, rotated by "
+     "the base yaw alone, x-major: k = i * len(scan_y) + j), clipped to scan_clip"),
 )
 # Parameters of the vision actor that acting never reads (the estimator predicts privileged
 # quantities for an auxiliary loss only).
@@ -103,12 +112,12 @@ def vision_actor_arrays(actor_params: Any) -> dict[str, np.ndarray]:
             if name[len(prefix):].split("/")[0] not in NOT_EXPORTED}  # fmt: skip
 
 
-def _normalizer_arrays(policy_stats: Any, ppo_cfg) -> dict[str, np.ndarray]:
+def _normalizer_arrays(input_stats: Any, ppo_cfg) -> dict[str, np.ndarray]:
     """obs_mean, obs_std [P] and obs_eps: (obs - mean) / (std + eps) is what the actor read
     (an un-normalized actor: mean 0 and std + eps = 1, the identity)."""
-    mean = np.asarray(jax.device_get(policy_stats.mean), np.float32)
-    std = np.sqrt(np.maximum(np.asarray(jax.device_get(policy_stats.var), np.float32), 0.0))
-    if not ppo_cfg.normalize_policy_obs:
+    mean = np.asarray(jax.device_get(input_stats.mean), np.float32)
+    std = np.sqrt(np.maximum(np.asarray(jax.device_get(input_stats.var), np.float32), 0.0))
+    if not ppo_cfg.actor_obs_normalized:
         mean, std = np.zeros_like(mean), np.ones_like(std) - ppo_cfg.normalizer_eps
     return {"obs_mean": mean, "obs_std": std,
             "obs_eps": np.asarray(ppo_cfg.normalizer_eps, np.float32)}  # fmt: skip
@@ -117,10 +126,13 @@ def _normalizer_arrays(policy_stats: Any, ppo_cfg) -> dict[str, np.ndarray]:
 def _robot_meta(env_cfg, ppo_cfg) -> dict:
     """The header fields every policy file has: observation, action, robot, provenance."""
     c = env_cfg.commands
+    scan = ppo_cfg.actor_input == "privileged_scan"
+    layout = OBS_LAYOUT + (SCAN_LAYOUT if scan else ())
     return {
         "format": policy_format.FORMAT,
         "version": policy_format.FORMAT_VERSION,
-        "obs_layout": [{"name": n, "size": s, "units": u} for n, s, u in OBS_LAYOUT],
+        "actor_input": ppo_cfg.actor_input,
+        "obs_layout": [{"name": n, "size": s, "units": u} for n, s, u in layout],
         "action": "joint_targets = default_pose + action_scale * clip(action, +-action_clip)",
         "joint_names": list(go1.JOINT_NAMES),
         "default_pose": [float(x) for x in go1.DEFAULT_POSE],
@@ -134,8 +146,16 @@ def _robot_meta(env_cfg, ppo_cfg) -> dict:
                            "yaw_rate": list(c.yaw_rate)},
         "activation": ppo_cfg.activation,
         "obs_clip": float(env_cfg.obs_clip),
-        "obs_normalized": bool(ppo_cfg.normalize_policy_obs),
+        "obs_normalized": bool(ppo_cfg.actor_obs_normalized),
+        **(_scan_meta(env_cfg) if scan else {}),
     }
+
+
+def _scan_meta(env_cfg) -> dict:
+    """The height scan's grid and clip, for a runtime that builds a scan actor's input."""
+    return {"scan_x": [float(x) for x in terrain_lib.SCAN_X],
+            "scan_y": [float(y) for y in terrain_lib.SCAN_Y],
+            "scan_clip": [float(v) for v in env_cfg.scan_clip]}
 
 
 def _provenance(env_cfg) -> dict:
@@ -223,7 +243,8 @@ def export_policy(path: str, actor_params: Any, policy_stats: Any, env_cfg, ppo_
     Args:
       path: output file.
       actor_params: the actor's flax params (`TrainState.params.actor`, one seed).
-      policy_stats: the actor's normalizer RunningStats (mean [P], var [P]).
+      policy_stats: the RunningStats of the actor's input (mean [P], var [P]):
+        `actor_critic.actor_input_stats` of the normalizer.
       env_cfg, ppo_cfg: the EnvConfig and PPOConfig it was trained with.
       extra_meta: more JSON-able header fields (experiment, iterations, ...).
     Returns:
@@ -264,7 +285,8 @@ def export_from_train_state(trainer, state, path: str, seed_index: int = 0,
                             extra_meta: dict | None = None) -> dict:
     """Export seed `seed_index` of a (possibly seed-batched) TrainState."""
     resolved = trainer.resolved
-    params, stats = state.params.actor, state.normalizer.policy
+    params = state.params.actor
+    stats = actor_critic.actor_input_stats(resolved.ppo, state.normalizer)
     if not 0 <= seed_index < resolved.train.num_seeds:
         raise ValueError(f"seed_index={seed_index} not in [0, {resolved.train.num_seeds})")
     if resolved.train.num_seeds > 1:

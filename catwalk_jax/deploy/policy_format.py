@@ -5,13 +5,17 @@ The file format (`policy.npz`, written by export.py) is a plain numpy archive: `
 UTF-8 JSON header (format version, observation layout and units, joint order, default pose,
 action scale and clip, PD gains, control rate, torque limits, command ranges, the config and
 project version that made it), `obs_mean`/`obs_std`/`obs_eps` the frozen normalizer of the
-48-d policy observation, and the actor's weights, float32. `meta["network"]` says which
-actor (a missing field means "mlp"):
+48-d policy observation (or, `actor_input` "privileged_scan", of the 235-d proprioception +
+height scan), and the actor's weights, float32. `meta["network"]` says which actor (a missing
+field means "mlp"):
 
 * "mlp": `layer{i}_w`/`layer{i}_b` the dense layers (x @ w + b, activation between layers,
   none after the last). Inference: a = MLP((obs - obs_mean) / (obs_std + obs_eps)), the
   Gaussian mean. `action_log_std` [A], where present, is training's exploration noise (read
-  only by a warm start, `train init_from=policy.npz`).
+  only by a warm start, `train init_from=policy.npz`). With `actor_input` "privileged_scan"
+  obs is the 48-d proprioception followed by the height scan (obs_layout's `height_scan`:
+  clip(base z - ground z, scan_clip) under the `scan_x` x `scan_y` grid rotated by the base
+  yaw, x-major; deploy/height_scan.py builds it from a heightfield).
 * "vision_gru" (`"recurrent": true`; networks_vision.VisionActor without its estimator): the
   header adds `vision` (conv_channels, conv_kernels, conv_strides, encoder_hidden_sizes,
   latent_size, gru_size, head_hidden_sizes, depth_range), `gru_size`, `use_depth`,
@@ -60,6 +64,11 @@ VISION_META = COMMON_META + ("recurrent", "vision", "gru_size", "use_depth", "de
 VISION_FIELDS = ("conv_channels", "conv_kernels", "conv_strides", "encoder_hidden_sizes",
                  "latent_size", "gru_size", "head_hidden_sizes", "depth_range")
 NETWORKS = ("mlp", "vision_gru")
+# What the actor reads (`actor_input`; a missing field means "policy"): "policy" the 48-d
+# proprioception of `obs_layout`; "privileged_scan" that proprioception (noise-free in
+# training) followed by the height scan, whose grid and clip the header gives in SCAN_META.
+ACTOR_INPUTS = ("policy", "privileged_scan")
+SCAN_META = ("scan_x", "scan_y", "scan_clip")
 ACTOR_PREFIX = "actor/"
 
 
@@ -101,6 +110,31 @@ def _check_vision_meta(path: str, meta: dict) -> None:
                               "[] without")  # fmt: skip
 
 
+def reads_height_scan(meta: dict) -> bool:
+    """Whether a (checked) header's actor reads the height scan after the proprioception."""
+    return meta.get("actor_input", "policy") == "privileged_scan"
+
+
+def _check_actor_input(path: str, meta: dict, network: str) -> None:
+    actor_input = meta.get("actor_input", "policy")
+    if actor_input not in ACTOR_INPUTS:
+        raise PolicyFileError(f"{path}: actor_input {actor_input!r}; this catwalk_jax reads "
+                              f"{', '.join(ACTOR_INPUTS)}")  # fmt: skip
+    if actor_input == "policy":
+        return
+    if network != "mlp":
+        raise PolicyFileError(f"{path}: a {network} actor with actor_input {actor_input!r}; "
+                              f"only an mlp actor reads the height scan")  # fmt: skip
+    missing = [k for k in SCAN_META if k not in meta]
+    if missing:
+        raise PolicyFileError(f"{path}: metadata lacks {', '.join(missing)}")
+    x, y, clip = meta["scan_x"], meta["scan_y"], meta["scan_clip"]
+    if not (isinstance(x, list) and isinstance(y, list) and x and y
+            and isinstance(clip, list) and len(clip) == 2 and clip[0] < clip[1]):
+        raise PolicyFileError(f"{path}: scan_x, scan_y must be lists of offsets (m) and "
+                              f"scan_clip [low, high]")  # fmt: skip
+
+
 def read_header(archive, path: str) -> dict:
     if "meta" not in archive.files:
         raise PolicyFileError(f"not a policy file: {path} (no 'meta' header; not a catwalk_jax "
@@ -133,6 +167,7 @@ def check_meta(meta, path: str) -> dict:
         raise PolicyFileError(f"{path}: metadata lacks {', '.join(missing)}")
     if meta["activation"] not in ACTIVATIONS:
         raise PolicyFileError(f"{path}: unknown activation {meta['activation']!r}")
+    _check_actor_input(path, meta, network)
     if network == "vision_gru":
         _check_vision_meta(path, meta)
         return meta
@@ -157,6 +192,12 @@ def check_mlp_shapes(path: str, meta: dict, mean, std, weights, biases) -> None:
         raise PolicyFileError(
             f"{path}: last layer gives {size[0]} actions for {len(meta['joint_names'])} joints"
         )
+    if reads_height_scan(meta):
+        want = sum(int(e["size"]) for e in meta["obs_layout"])
+        scan = len(meta["scan_x"]) * len(meta["scan_y"])
+        if mean.shape[0] != want or meta["obs_layout"][-1].get("size") != scan:
+            raise PolicyFileError(f"{path}: a height-scan actor reads {mean.shape[0]} inputs, "
+                                  f"its obs_layout gives {want} ending in a {scan}-point scan")
 
 
 def open_archive(path: str):

@@ -2,7 +2,9 @@
 `load_policy` reads a policy.npz (through the numpy runtime's checks) into a `JaxPolicy` whose
 arrays are jnp. The MLP is rebuilt with jnp (deterministic mean, the frozen normalizer applied
 as in training: (obs - mean) / (std + eps)); a recurrent vision file ("vision_gru") runs its
-CNN + GRU through vision/policy.py.
+CNN + GRU through vision/policy.py. An MLP reads `obs.policy` [48], or, a privileged-scan
+file (`actor_input` "privileged_scan", obs_size 235), the prefix `obs.critic[..., :235]` it
+was trained on: clean proprioception and height scan.
 """
 
 from __future__ import annotations
@@ -53,10 +55,18 @@ class JaxPolicy:
 
 def policy_step(activation: str, recurrent: rollout_vision.RecurrentActorSpec | None,
                 params: dict[str, Any], carry: Any, obs) -> tuple[Any, jax.Array]:
-    """Either actor's step: the MLP reads obs.policy and keeps carry () unchanged."""
+    """Either actor's step: the MLP reads its input (`mlp_input`) and keeps carry ()."""
     if recurrent is None:
-        return carry, actor_apply(activation, params, obs.policy)
+        return carry, actor_apply(activation, params, mlp_input(params, obs))
     return rollout_vision.act(recurrent, params, carry, obs)
+
+
+def mlp_input(params: dict[str, Any], obs) -> jax.Array:
+    """What an MLP file reads from an env Observation: obs.policy [..., 48], or for a
+    235-input (privileged-scan, checked by `load_policy`) file obs.critic[..., :235]. Chosen
+    by the static input size of its normalizer."""
+    size = params["obs_mean"].shape[-1]
+    return obs.policy if size == obs.policy.shape[-1] else obs.critic[..., :size]
 
 
 def actor_apply(activation: str, params: dict[str, Any], obs: jax.Array) -> jax.Array:
@@ -78,10 +88,12 @@ def load_policy(path: str) -> JaxPolicy:
     pol = deploy.Policy.load(path)
     if isinstance(pol, deploy.VisionPolicy):
         return _load_vision_policy(path, pol)
-    if pol.obs_size != env_types.POLICY_DIM or pol.weights[-1].shape[-1] != 12:
+    scan = policy_format.reads_height_scan(pol.meta)
+    want = env_types.POLICY_DIM + (env_types.NUM_SCAN if scan else 0)
+    if pol.obs_size != want or pol.weights[-1].shape[-1] != 12:
         raise policy_format.PolicyFileError(
-            f"{path}: actor maps {pol.obs_size} -> {pol.weights[-1].shape[-1]}, "
-            f"the env needs {env_types.POLICY_DIM} -> 12"
+            f"{path}: actor maps {pol.obs_size} -> {pol.weights[-1].shape[-1]}, the env needs "
+            f"{want} -> 12 (actor_input {pol.meta.get('actor_input', 'policy')!r})"
         )
     f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     params = {

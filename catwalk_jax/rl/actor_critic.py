@@ -2,6 +2,7 @@
 
   make_networks  PPOConfig + EnvSizes -> networks.ActorCritic (the vision one with `vision`)
   make_policy    policy_fn(params, normalizer, obs, key, deterministic) -> raw action
+  actor_input_stats  the normalizer statistics of what the actor reads (what an export stores)
 
 ppo.py's train step builds its networks with `make_networks`; evaluation, export and the
 benchmarks act with `make_policy`.
@@ -15,6 +16,7 @@ import jax
 
 from catwalk_jax import networks as nets
 from catwalk_jax.rl import losses
+from catwalk_jax.rl import normalization as norm
 from catwalk_jax.rl.contract import Observation
 from catwalk_jax.rl.losses import ActorCriticParams
 from catwalk_jax.rl.ppo_config import PPOConfig
@@ -29,8 +31,19 @@ def make_networks(config: PPOConfig, sizes: nets.EnvSizes) -> nets.ActorCritic:
         )
     return nets.make_actor_critic(
         sizes, config.actor_hidden_sizes, config.critic_hidden_sizes, config.activation,
-        config.init_std, config.std_mode,
+        config.init_std, config.std_mode, config.actor_critic_prefix,
     )  # fmt: skip
+
+
+def actor_input_stats(config: PPOConfig, normalizer: norm.ObsNormalizer) -> norm.RunningStats:
+    """The statistics of the actor's input: the policy field's [..., P], or for a
+    privileged-scan actor the critic's first `actor_critic_prefix` entries [..., N] (any
+    leading seed axis kept; the sample count is shared)."""
+    prefix = config.actor_critic_prefix
+    if not prefix:
+        return normalizer.policy
+    stats = normalizer.critic
+    return stats.replace(mean=stats.mean[..., :prefix], var=stats.var[..., :prefix])
 
 
 def make_policy(

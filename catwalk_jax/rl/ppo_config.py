@@ -20,6 +20,11 @@ from catwalk_jax.rl import normalization as norm
 from catwalk_jax.vision import networks as nets_vision
 
 LR_SCHEDULES = ("adaptive", "fixed")
+ACTOR_INPUTS = ("policy", "privileged_scan")
+# The privileged observation's prefix a "privileged_scan" actor reads: for the Go1 the clean
+# proprioception (48) and the 187-point height scan, the prefix a 235-input distill teacher
+# reads (rl/distill.teacher_action); tests/test_scan_actor.py ties it to go1/env_types.py.
+PRIVILEGED_SCAN_SIZE = 235
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,9 +64,24 @@ class PPOConfig:
     vision: nets_vision.VisionNetConfig | None = None
     """The recurrent CNN + GRU actor with an estimator (networks_vision.py); None: the MLP
     actor. Its minibatches are whole env sequences, so num_envs % num_minibatches == 0."""
+    actor_input: str = "policy"
+    """What the MLP actor reads: "policy", `obs.policy` (the Go1's noisy 48-d
+    proprioception); "privileged_scan", the first PRIVILEGED_SCAN_SIZE entries of the
+    privileged `obs.critic` (clean proprioception + height scan: a teacher for DAgger),
+    normalized with the critic's statistics (`normalize_critic_obs`)."""
     symmetry_augment: bool = False
     """Double every minibatch with its mirror images (rl/symmetry.py; needs the env's
     mirror, MLP actor only); the observation normalizer sees the mirrored rollout too."""
+
+    @property
+    def actor_critic_prefix(self) -> int:
+        """How many leading entries of obs.critic the actor reads (0: it reads obs.policy)."""
+        return PRIVILEGED_SCAN_SIZE if self.actor_input == "privileged_scan" else 0
+
+    @property
+    def actor_obs_normalized(self) -> bool:
+        """Whether the actor's input is normalized: the statistics of the field it reads."""
+        return self.normalize_critic_obs if self.actor_critic_prefix else self.normalize_policy_obs
 
     @property
     def batch_size(self) -> int:
@@ -87,7 +107,7 @@ class PPOConfig:
             if not all(isinstance(s, int) and s > 0 for s in sizes):
                 raise ValueError(f"{name}={sizes!r} must be a tuple of positive ints")
         choices = {"activation": tuple(nets.ACTIVATIONS), "std_mode": nets.STD_MODES,
-                   "lr_schedule": LR_SCHEDULES}  # fmt: skip
+                   "lr_schedule": LR_SCHEDULES, "actor_input": ACTOR_INPUTS}  # fmt: skip
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name}={getattr(self, name)!r} is not one of {allowed}")
@@ -97,6 +117,10 @@ class PPOConfig:
                 raise ValueError(f"recurrent minibatches are env sequences: num_envs="
                                  f"{self.num_envs} is not divisible by num_minibatches="
                                  f"{self.num_minibatches}")
+        if self.actor_input != "policy" and self.vision is not None:
+            raise ValueError(f"actor_input={self.actor_input!r} is for the MLP actor; the "
+                             f"recurrent vision policy (ppo.vision) reads obs.policy and depth: "
+                             f"allowed with ppo.vision: 'policy'")
         if self.symmetry_augment and self.vision is not None:
             raise ValueError("ppo.symmetry_augment: symmetry is not supported with the "
                              "recurrent vision policy (ppo.vision)")

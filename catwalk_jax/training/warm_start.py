@@ -89,6 +89,8 @@ class PolicyStart:
     obs_var: np.ndarray  # [P]
     obs_count: int  # samples the statistics stand for: new batches move them as slowly
     notes: tuple[str, ...]  # the file's actuation settings that differ from this run's
+    stats_field: str = "policy"  # the normalizer field of the actor's input: "policy", or
+    # "critic" for a privileged-scan actor (ppo.actor_input=privileged_scan)
 
 
 def is_policy_file(path: str) -> bool:
@@ -134,13 +136,27 @@ def read_policy_file(path: str, abstract_state: ppo.TrainState, resolved: Any) -
     if (network == "vision_gru") != (ppo_cfg.vision is not None):
         raise WarmStartError(f"{where}: a {network} policy; this config trains the "
                              f"{'vision_gru' if ppo_cfg.vision else 'mlp'} actor")
-    if policy.meta["obs_normalized"] and not ppo_cfg.normalize_policy_obs:
+    file_input = policy.meta.get("actor_input", "policy")
+    if file_input != ppo_cfg.actor_input:
+        raise WarmStartError(f"{where}: the file's actor reads {policy.obs_mean.shape[0]} "
+                             f"inputs (actor_input={file_input}), this config's actor reads "
+                             f"ppo.actor_input={ppo_cfg.actor_input}; allowed: a file of "
+                             f"actor_input={ppo_cfg.actor_input}")
+    prefix = ppo_cfg.actor_critic_prefix
+    normalize_key = "normalize_critic_obs" if prefix else "normalize_policy_obs"
+    if policy.meta["obs_normalized"] and not ppo_cfg.actor_obs_normalized:
         raise WarmStartError(f"{where}: the file normalizes the observation, "
-                             f"ppo.normalize_policy_obs=false would feed the actor raw inputs")
+                             f"ppo.{normalize_key}=false would feed the actor raw inputs")
     if abs(policy.obs_eps - ppo_cfg.normalizer_eps) > 1e-9:
         raise WarmStartError(f"{where}: obs_eps={policy.obs_eps:g}, this config's "
                              f"ppo.normalizer_eps={ppo_cfg.normalizer_eps:g}")
-    obs_size = abstract_state.normalizer.policy.mean.shape[-1]
+    critic_size = abstract_state.normalizer.critic.mean.shape[-1]
+    if prefix and critic_size != prefix:
+        raise WarmStartError(f"{where}: a privileged-scan actor starts from a file only with "
+                             f"a {prefix}-entry critic observation, this env's has "
+                             f"{critic_size} (env.privileged_extras=true): the file holds no "
+                             f"statistics for the extras")
+    obs_size = prefix or abstract_state.normalizer.policy.mean.shape[-1]
     if policy.obs_mean.shape != (obs_size,):
         raise WarmStartError(f"{where}: the file's actor reads {policy.obs_mean.shape[0]} "
                              f"observations, this env gives {obs_size}")
@@ -168,6 +184,7 @@ def read_policy_file(path: str, abstract_state: ppo.TrainState, resolved: Any) -
         path=path, actor=actor, obs_mean=policy.obs_mean.astype(np.float32),
         obs_var=np.square(policy.obs_std).astype(np.float32),
         obs_count=min(iterations * ppo_cfg.batch_size, norm.MAX_COUNT), notes=notes,
+        stats_field="critic" if prefix else "policy",
     )  # fmt: skip
 
 
@@ -205,8 +222,10 @@ def describe(path: str, learned: ppo.TrainState | PolicyStart) -> list[str]:
 
 
 def merge_policy_file(fresh: ppo.TrainState, start: PolicyStart) -> ppo.TrainState:
-    """`fresh` with the file's actor leaves and policy-observation statistics; its critic,
-    optimiser state, critic statistics, std (where the file has none) and envs unchanged."""
+    """`fresh` with the file's actor leaves and the statistics of the actor's input (the
+    policy observation's; a privileged-scan actor's: the critic's, which it reads); its
+    critic, optimiser state, the other statistics, std (where the file has none) and envs
+    unchanged."""
     actor = fresh.params.actor
     tree = actor.get("params", actor)
 
@@ -216,9 +235,9 @@ def merge_policy_file(fresh: ppo.TrainState, start: PolicyStart) -> ppo.TrainSta
 
     tree = jax.tree_util.tree_map_with_path(take, tree)
     actor = {**actor, "params": tree} if "params" in actor else tree
-    stats = fresh.normalizer.policy
+    stats = getattr(fresh.normalizer, start.stats_field)
     stats = stats.replace(mean=_place(stats.mean, start.obs_mean),
                           var=_place(stats.var, start.obs_var),
                           count=jnp.full_like(stats.count, start.obs_count))
     return fresh.replace(params=fresh.params.replace(actor=actor),
-                         normalizer=fresh.normalizer.replace(policy=stats))
+                         normalizer=fresh.normalizer.replace(**{start.stats_field: stats}))
