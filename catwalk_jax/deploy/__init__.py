@@ -4,6 +4,7 @@
   policy_format  the policy file format: constants, PolicyFileError, header and array checks
   numpy_layers   the actors' numpy layers: activations, SAME convolution, MLP, GRU cell
   observation    the 48-d policy observation from sensor readings: build_observation
+  height_scan    a privileged-scan policy's 187-point height scan from a heightfield, numpy
   policy_file    write a trained actor as policy.npz
   export         a run folder -> policy.npz and policy.onnx:  python -m catwalk_jax.deploy.export
   onnx_export    policy.npz -> one self-contained policy.onnx (the `onnx` package's helpers)
