@@ -24,7 +24,6 @@ from catwalk_jax.deploy.terrain_rays import HeightGrid
 from catwalk_jax.evaluate import jax_policy
 from catwalk_jax.go1 import build as env_build
 from catwalk_jax.go1 import env_types, sensing
-from catwalk_jax.go1 import model as go1
 from catwalk_jax.go1 import symmetry as go1_symmetry
 from catwalk_jax.rl import actor_critic, distill, losses, ppo_config
 from catwalk_jax.rl import normalization as norm
@@ -214,7 +213,7 @@ def test_files_whose_input_does_not_add_up_are_refused(tmp_path):
 
 
 def _fresh(config):
-    networks, params = _scan_actor(config, seed=9)
+    _, params = _scan_actor(config, seed=9)
     return params_only_state(params, norm.init_obs_normalizer(48, PREFIX))
 
 
