@@ -4,7 +4,8 @@
 # ppo.actor_input=privileged_scan) instead of the noisy 48-d proprioception. It trains at blind
 # throughput (no camera) and is the teacher for vision_distill:
 # `experiment=vision_distill distill.teacher=RUN/policy.npz`. Pair with
-# blind_table2_gait_swing (its scan-less twin), same budget and seeds.
+# blind_table2_gait_swing (its scan-less twin), same budget and seeds. `init_from=` a blind
+# policy file starts it walking as that policy, its scan weights at zero (docs/vision.md).
 iterations: 1500
 chunk_iterations: 25
 checkpoint_every: 250

@@ -217,13 +217,49 @@ def _fresh(config):
     return params_only_state(params, norm.init_obs_normalizer(48, PREFIX))
 
 
-def test_init_from_a_blind_file_is_refused_and_a_scan_file_starts_the_scan_actor(tmp_path):
-    blind = config_lib.locate(SHIPPED_BLIND)
+def _export_blind(path, seed=1):
+    """A random 48-input actor of SCAN's sizes, exported as training exports it: (path, policy)."""
+    blind_cfg = dataclasses.replace(SCAN, actor_input="policy")
+    networks, params = _scan_actor(blind_cfg, seed=seed)
+    obs = _obs(np.random.default_rng(seed), 512)
+    policy_file.export_policy(str(path), params.actor, _stats(obs.policy), env_types.EnvConfig(),
+                              blind_cfg, {"experiment": "unit", "iterations": 3})  # fmt: skip
+    return str(path), deploy.Policy.load(str(path))
+
+
+def _act(merged, obs):
+    policy_fn = actor_critic.make_policy(SCAN, nets.EnvSizes(48, PREFIX, 12))
+    return np.asarray(policy_fn(merged.params, merged.normalizer, obs, None, deterministic=True))
+
+
+def test_a_blind_file_starts_the_scan_actor_blind_to_the_scan(tmp_path):
+    path, blind = _export_blind(tmp_path / "blind.npz")
     fresh = _fresh(SCAN)
-    with pytest.raises(warm_start.WarmStartError) as err:
-        warm_start.read_policy_file(blind, fresh, resolved_stub(SCAN))
-    msg = str(err.value)
-    assert "\n" not in msg and "actor_input=policy" in msg and "privileged_scan" in msg, msg
+    start = warm_start.read_policy_file(path, fresh, resolved_stub(SCAN))
+    assert any("scan inputs start at zero weight" in n for n in start.notes), start.notes
+    merged = warm_start.merge_policy_file(fresh, start)
+    obs = _obs(np.random.default_rng(4), 32)
+    got = _act(merged, obs)
+    # The file's actions on the clean proprioception, whatever the scan says ...
+    want = blind.act(np.asarray(obs.critic[:, :48]))
+    assert np.abs(got - want).max() < 1e-5 < np.abs(want).max()
+    other = obs.replace(critic=obs.critic.at[:, 48:].set(-obs.critic[:, 48:]))
+    np.testing.assert_allclose(_act(merged, other), got, atol=1e-6)
+    # ... and the scan's rows still receive a gradient.
+    grads = jax.grad(_act_sum)(merged.params, merged.normalizer, obs)
+    kernel = grads.actor["params"]["MLP_0"]["Dense_0"]["kernel"]
+    assert float(jnp.abs(kernel[48:]).max()) > 0.0
+    np.testing.assert_array_equal(merged.normalizer.critic.mean[48:], 0.0)
+    np.testing.assert_array_equal(merged.normalizer.critic.var[48:], 1.0)
+
+
+def _act_sum(params, normalizer, obs):
+    policy_fn = actor_critic.make_policy(SCAN, nets.EnvSizes(48, PREFIX, 12))
+    return jnp.sum(policy_fn(params, normalizer, obs, None, deterministic=True))
+
+
+def test_a_scan_file_starts_the_scan_actor_and_is_refused_by_a_blind_one(tmp_path):
+    fresh = _fresh(SCAN)
     path, networks, params, normalizer = _export_scan(tmp_path / "scan.npz")
     start = warm_start.read_policy_file(path, fresh, resolved_stub(SCAN))
     merged = warm_start.merge_policy_file(fresh, start)
@@ -231,14 +267,14 @@ def test_init_from_a_blind_file_is_refused_and_a_scan_file_starts_the_scan_actor
     np.testing.assert_allclose(merged.normalizer.critic.mean, normalizer.critic.mean[:PREFIX],
                                atol=1e-6)  # fmt: skip
     obs = _obs(np.random.default_rng(3), 32)
-    policy_fn = actor_critic.make_policy(SCAN, nets.EnvSizes(48, PREFIX, 12), networks)
-    got = np.asarray(policy_fn(merged.params, merged.normalizer, obs, None, deterministic=True))
     want = deploy.Policy.load(path).act(np.asarray(obs.critic))
-    assert np.abs(got - want).max() < 1e-5
-    # Into a 48-input actor: refused the other way round.
+    assert np.abs(_act(merged, obs) - want).max() < 1e-5
+    # Into a 48-input actor: refused (the scan's weights have nowhere to go).
     blind_cfg = dataclasses.replace(SCAN, actor_input="policy")
-    with pytest.raises(warm_start.WarmStartError, match="actor_input=privileged_scan"):
+    with pytest.raises(warm_start.WarmStartError) as err:
         warm_start.read_policy_file(path, fresh, resolved_stub(blind_cfg))
+    msg = str(err.value)
+    assert "\n" not in msg and "actor_input=privileged_scan" in msg, msg
 
 
 @pytest.fixture(scope="module")
@@ -351,7 +387,8 @@ def test_the_run_plays_in_c_mujoco_and_continues_from_its_file(scan_run, tmp_pat
      "ppo.actor_input='bogus' is not one of ('policy', 'privileged_scan')"),
     (["experiment=vision_rough", "ppo.actor_input=privileged_scan"],
      "allowed with ppo.vision: 'policy'"),
-    (SCAN_TINY + [f"init_from={SHIPPED_BLIND}"], "actor_input=policy"),
+    (SCAN_TINY + [f"init_from={SHIPPED_BLIND}"],
+     "MLP_0/Dense_3/kernel is not in this config's actor"),
 ])  # fmt: skip
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(args, needle, tmp_path, capsys):
     out = tmp_path / "never"

@@ -137,7 +137,9 @@ def read_policy_file(path: str, abstract_state: ppo.TrainState, resolved: Any) -
         raise WarmStartError(f"{where}: a {network} policy; this config trains the "
                              f"{'vision_gru' if ppo_cfg.vision else 'mlp'} actor")
     file_input = policy.meta.get("actor_input", "policy")
-    if file_input != ppo_cfg.actor_input:
+    # A blind file starts a scan actor that ignores the scan at first (_widen_to_scan).
+    widen = (file_input, ppo_cfg.actor_input) == ("policy", "privileged_scan")
+    if file_input != ppo_cfg.actor_input and not widen:
         raise WarmStartError(f"{where}: the file's actor reads {policy.obs_mean.shape[0]} "
                              f"inputs (actor_input={file_input}), this config's actor reads "
                              f"ppo.actor_input={ppo_cfg.actor_input}; allowed: a file of "
@@ -156,13 +158,17 @@ def read_policy_file(path: str, abstract_state: ppo.TrainState, resolved: Any) -
                              f"a {prefix}-entry critic observation, this env's has "
                              f"{critic_size} (env.privileged_extras=true): the file holds no "
                              f"statistics for the extras")
-    obs_size = prefix or abstract_state.normalizer.policy.mean.shape[-1]
+    policy_size = abstract_state.normalizer.policy.mean.shape[-1]
+    obs_size = policy_size if widen else prefix or policy_size
     if policy.obs_mean.shape != (obs_size,):
         raise WarmStartError(f"{where}: the file's actor reads {policy.obs_mean.shape[0]} "
                              f"observations, this env gives {obs_size}")
     seeds = resolved.train.num_seeds > 1
     want = {k: s[1:] if seeds else s for k, s in _leaf_shapes(abstract_state.params.actor).items()}
     actor = _file_actor(policy)
+    obs_mean, obs_var = policy.obs_mean, np.square(policy.obs_std)
+    if widen:
+        actor, obs_mean, obs_var = _widen_to_scan(actor, obs_mean, obs_var, prefix)
     last = f"MLP_0/Dense_{len(getattr(policy, 'weights', [])) - 1}/"
     missing = [k for k in want if k not in actor and not k.startswith(FRESH_IN_FILE)]
     if missing:
@@ -179,13 +185,32 @@ def read_policy_file(path: str, abstract_state: ppo.TrainState, resolved: Any) -
                                  f"{want[name]}")
     notes = tuple(f"{name} is {policy.meta[name]:g} in the file, {getattr(env_cfg, name):g} here"
                   for name in ACTUATION if abs(policy.meta[name] - getattr(env_cfg, name)) > 1e-9)
+    if widen:
+        notes += (f"a blind file: the actor's {prefix - obs_size} scan inputs start at zero "
+                  f"weight, so it acts as the file's until training moves them",)
     iterations = max(int(policy.meta.get("iterations") or 1), 1)
     return PolicyStart(
-        path=path, actor=actor, obs_mean=policy.obs_mean.astype(np.float32),
-        obs_var=np.square(policy.obs_std).astype(np.float32),
+        path=path, actor=actor, obs_mean=obs_mean.astype(np.float32),
+        obs_var=obs_var.astype(np.float32),
         obs_count=min(iterations * ppo_cfg.batch_size, norm.MAX_COUNT), notes=notes,
         stats_field="critic" if prefix else "policy",
     )  # fmt: skip
+
+
+def _widen_to_scan(actor: dict[str, np.ndarray], mean: np.ndarray, var: np.ndarray,
+                   size: int) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+    """A blind file's actor and statistics [P] for a privileged-scan actor reading [size]: the
+    clean proprioception (the same P entries, so the file's weights and statistics fit them)
+    then the scan. The scan's first-layer rows are zero, so the actor's actions are the file's
+    on any scan, and PPO's gradient still reaches those rows (the scan inputs are not zero);
+    their statistics start as the identity (mean 0, variance 1): the file has none."""
+    first = "MLP_0/Dense_0/kernel"
+    kernel = actor[first]
+    pad = size - kernel.shape[0]
+    actor = {**actor, first: np.concatenate([kernel, np.zeros((pad, kernel.shape[1]),
+                                                              kernel.dtype)])}
+    return (actor, np.concatenate([mean, np.zeros(pad, mean.dtype)]),
+            np.concatenate([var, np.ones(pad, var.dtype)]))
 
 
 def _place(leaf: jax.Array, value: np.ndarray) -> jax.Array:
