@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import optax
 
 from catwalk_jax import networks as nets
-from catwalk_jax.ppo import TrainState
+from catwalk_jax.ppo import TrainState, nan_mean, with_lr
 from catwalk_jax.rl import distill
 from catwalk_jax.rl import losses
 from catwalk_jax.rl import normalization as norm
@@ -52,14 +52,6 @@ class DistillSteps(NamedTuple):
     train_step: Callable[[TrainState], tuple[TrainState, Metrics]]
     collect: Callable[..., tuple[TrainState, distill.DistillTransition, Metrics]]
     """(state, beta []) -> (state after T steps, [T, B] transitions, [T] per-step stats)."""
-
-
-def _with_lr(opt_state: Any, lr: jax.Array) -> Any:
-    return opt_state._replace(hyperparams={**opt_state.hyperparams, "learning_rate": lr})
-
-
-def _nan_mean(total: jax.Array, count: jax.Array) -> jax.Array:
-    return jnp.where(count > 0, total / jnp.maximum(count, 1), jnp.nan)
 
 
 def make_distill_step(
@@ -115,7 +107,7 @@ def make_distill_step(
         normalizer = normalizer.replace(policy=distill.teacher_policy_stats(teacher, sizes.policy))
         return TrainState(
             params=params,
-            opt_state=_with_lr(optimizer.init(params), jnp.array(hyper.learning_rate, copy=True)),
+            opt_state=with_lr(optimizer.init(params), jnp.array(hyper.learning_rate, copy=True)),
             normalizer=normalizer, env_state=env_state,
             policy_carry=actor.init_carry((num_envs,)),
             episode_return=jnp.zeros((num_envs,), jnp.float32),
@@ -184,7 +176,7 @@ def make_distill_step(
         scale = jnp.minimum(1.0, hyper.max_grad_norm / (grad_norm + 1e-6))
         grads = jax.tree.map(lambda g: g * scale, grads)
         lr = jnp.broadcast_to(hyper.learning_rate, opt_state.hyperparams["learning_rate"].shape)
-        opt_state = _with_lr(opt_state, lr)
+        opt_state = with_lr(opt_state, lr)
         updates, opt_state = optimizer.update(grads, opt_state, params)
         params = optax.apply_updates(params, updates)
         return (params, opt_state), {**metrics, "grad_norm": grad_norm, "learning_rate": lr}
@@ -227,8 +219,8 @@ def make_distill_step(
         metrics["train/rollout_action_mse"] = jnp.mean(step_stats["rollout_action_mse"])
         metrics["train/teacher_share"] = jnp.mean(step_stats["teacher_share"])
         metrics["train/beta"] = beta
-        metrics["episode/return"] = _nan_mean(sums["done_return"], sums["done_count"])
-        metrics["episode/length"] = _nan_mean(sums["done_length"], sums["done_count"])
+        metrics["episode/return"] = nan_mean(sums["done_return"], sums["done_count"])
+        metrics["episode/length"] = nan_mean(sums["done_length"], sums["done_count"])
         metrics["episode/count"] = sums["done_count"]
 
         new_state = rolled.replace(

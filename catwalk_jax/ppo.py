@@ -83,11 +83,12 @@ class TrainState:
     hyper: PPOHyper
 
 
-def _with_lr(opt_state: Any, lr: jax.Array) -> Any:
+def with_lr(opt_state: Any, lr: jax.Array) -> Any:
+    """An `optax.inject_hyperparams` state with its learning rate set to `lr` (traced)."""
     return opt_state._replace(hyperparams={**opt_state.hyperparams, "learning_rate": lr})
 
 
-def _nan_mean(total: jax.Array, count: jax.Array) -> jax.Array:
+def nan_mean(total: jax.Array, count: jax.Array) -> jax.Array:
     """total / count, NaN when no episode finished (loggers can skip it)."""
     return jnp.where(count > 0, total / jnp.maximum(count, 1), jnp.nan)
 
@@ -146,7 +147,7 @@ def make_train_step(
         params = ActorCriticParams(actor.init(key_actor, one_obs), critic.init(key_critic, one_obs))
         return TrainState(
             params=params,
-            opt_state=_with_lr(optimizer.init(params), jnp.array(hyper.learning_rate, copy=True)),
+            opt_state=with_lr(optimizer.init(params), jnp.array(hyper.learning_rate, copy=True)),
             normalizer=norm.init_obs_normalizer(sizes.policy, sizes.critic),
             env_state=env_state,
             policy_carry=actor.init_carry((num_envs,)),
@@ -243,7 +244,7 @@ def make_train_step(
             lr = jnp.broadcast_to(hyper.learning_rate, lr.shape)
         if actor_frozen is not None:  # critic warm-up: no actor step, no KL to adapt to
             lr = jnp.where(actor_frozen, opt_state.hyperparams["learning_rate"], lr)
-        opt_state = _with_lr(opt_state, lr)
+        opt_state = with_lr(opt_state, lr)
         updates, opt_state = optimizer.update(grads, opt_state, params)
         if actor_frozen is not None:
             updates = updates.replace(actor=jax.tree.map(
@@ -343,8 +344,8 @@ def make_train_step(
         rollout["train/reward_mean"] = jnp.mean(step_stats["reward"])
         rollout["train/value_mean"] = jnp.mean(traj.value)
         metrics.update(losses.pmean(rollout, axis_name))
-        metrics["episode/return"] = _nan_mean(sums["done_return"], sums["done_count"])
-        metrics["episode/length"] = _nan_mean(sums["done_length"], sums["done_count"])
+        metrics["episode/return"] = nan_mean(sums["done_return"], sums["done_count"])
+        metrics["episode/length"] = nan_mean(sums["done_length"], sums["done_count"])
         metrics["episode/count"] = sums["done_count"]
 
         new_state = rolled.replace(

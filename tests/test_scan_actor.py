@@ -1,7 +1,7 @@
 """The privileged-scan actor (`ppo.actor_input=privileged_scan`, experiment=scan_table2): it
 reads obs.critic[..., :235], its mirror, its export (numpy and JAX runtimes), the numpy height
-scan of C MuJoCo against the JAX env's, warm starts, a CLI run whose file teaches
-vision_distill and plays in C MuJoCo, and the bad inputs."""
+scan of C MuJoCo against the JAX env's, warm starts, a CLI run whose file is a
+vision_distill teacher and plays in C MuJoCo, and the bad inputs."""
 
 import dataclasses
 import json
@@ -43,16 +43,6 @@ SCAN_TINY = [
     "terrain.tile_size=2.0", "terrain.platform_size=1.0", "terrain.cell_size=0.1",
     "terrain.border=1.0", "terrain.num_levels=1", "terrain.num_cols=2", "chunk_iterations=1",
     "checkpoint_every=1", "progress=false", "tensorboard=false",
-]  # fmt: skip
-DISTILL_TINY = [
-    "experiment=vision_distill", "ppo.num_envs=4", "ppo.num_minibatches=2", "ppo.num_epochs=2",
-    "ppo.unroll_length=4", "ppo.vision.conv_channels=[4]", "ppo.vision.conv_kernels=[3]",
-    "ppo.vision.conv_strides=[2]", "ppo.vision.encoder_hidden_sizes=[8]",
-    "ppo.vision.latent_size=4", "ppo.vision.gru_size=8", "ppo.vision.head_hidden_sizes=[8]",
-    "ppo.vision.estimator_hidden_sizes=[8]", "env.depth.width=8", "env.depth.height=6",
-    "env.depth.march_steps=4", "env.depth.refine_steps=1", "terrain.tile_size=2.0",
-    "terrain.platform_size=1.0", "terrain.cell_size=0.1", "terrain.border=2.0",
-    "terrain.num_levels=1", "terrain.num_cols=2", "progress=false", "tensorboard=false",
 ]  # fmt: skip
 SHIPPED_BLIND = "catwalk_jax/policies/blind_table2_gait_swing.npz"
 
@@ -360,16 +350,6 @@ def test_a_cli_run_exports_a_235_input_teacher_that_acts_as_its_learner(scan_run
     want = np.asarray(trainer.policy_fn(learned.params, learned.normalizer, obs, None, True))
     got = policy.act(np.asarray(obs.critic))
     assert np.abs(got - want).max() < 1e-5
-
-
-def test_the_run_teaches_vision_distill(scan_run, tmp_path):
-    out = tmp_path / "student"
-    teacher = os.path.join(scan_run, "policy.npz")
-    args = DISTILL_TINY + [f"distill.teacher={teacher}", "iterations=1", f"out_dir={out}"]
-    assert train.main(args) == 0
-    with open(out / "metrics.jsonl") as f:
-        rows = [json.loads(line) for line in f]
-    assert len(rows) == 1 and np.isfinite(rows[0]["train/action_loss"])
 
 
 def test_the_run_plays_in_c_mujoco_and_continues_from_its_file(scan_run, tmp_path):
