@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import optax
 
 from catwalk_jax import networks as nets
-from catwalk_jax.ppo import TrainState, nan_mean, with_lr
+from catwalk_jax.ppo import TrainState, after_env_step, nan_mean, with_lr
 from catwalk_jax.rl import distill
 from catwalk_jax.rl import losses
 from catwalk_jax.rl import normalization as norm
@@ -134,30 +134,17 @@ def make_distill_step(
         action = jnp.where(teacher_acts[:, None], label, mean)
         env_state = v_step(state.env_state, action)
 
-        reward = env_state.reward.astype(jnp.float32)
-        done = env_state.terminated | env_state.truncated
-        ep_return, ep_length = state.episode_return + reward, state.episode_length + 1
-        carry = jax.tree.map(
-            lambda r, c: jnp.where(done.reshape((-1,) + (1,) * (c.ndim - 1)), r, c),
-            actor.init_carry((num_envs,)), carry,
-        )  # fmt: skip
+        carry, counters, stats = after_env_step(state, env_state, carry,
+                                                actor.init_carry((num_envs,)))
         stats = {
-            "done_return": jnp.sum(jnp.where(done, ep_return, 0.0)),
-            "done_length": jnp.sum(jnp.where(done, ep_length, 0)).astype(jnp.float32),
-            "done_count": jnp.sum(done).astype(jnp.float32),
-            "reward": jnp.mean(reward),
+            **stats,
             # The student's error on the states it visits, before this iteration's update.
             "rollout_action_mse": jnp.mean(jnp.square(mean - label)),
             "teacher_share": jnp.mean(teacher_acts.astype(jnp.float32)),
-            **{f"env/{k}": jnp.mean(v.astype(jnp.float32)) for k, v in env_state.metrics.items()},
         }
         transition = distill.DistillTransition(
             obs, state.policy_carry, action, label, env_state.terminated, env_state.truncated)
-        state = state.replace(
-            env_state=env_state, policy_carry=carry, key=key,
-            episode_return=jnp.where(done, 0.0, ep_return),
-            episode_length=jnp.where(done, 0, ep_length),
-        )  # fmt: skip
+        state = state.replace(env_state=env_state, policy_carry=carry, key=key, **counters)
         return state, (transition, stats)
 
     def collect(state: TrainState, beta: jax.Array):

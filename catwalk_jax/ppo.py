@@ -93,6 +93,31 @@ def nan_mean(total: jax.Array, count: jax.Array) -> jax.Array:
     return jnp.where(count > 0, total / jnp.maximum(count, 1), jnp.nan)
 
 
+def after_env_step(state: TrainState, env_state: Any, carry: Any,
+                   fresh_carry: Any) -> tuple[Any, dict[str, jax.Array], Metrics]:
+    """The bookkeeping of one rollout step of B envs (PPO's and DAgger's): the recurrent
+    `carry` with `fresh_carry` where an episode ended (a new episode starts with a fresh
+    state), the episode counters to store ({episode_return, episode_length} [B], zero where
+    one ended) and the step's stats (sums over finished episodes, mean reward, env metrics)."""
+    reward = env_state.reward.astype(jnp.float32)
+    done = env_state.terminated | env_state.truncated
+    ep_return, ep_length = state.episode_return + reward, state.episode_length + 1
+    carry = jax.tree.map(
+        lambda r, c: jnp.where(done.reshape((-1,) + (1,) * (c.ndim - 1)), r, c),
+        fresh_carry, carry,
+    )  # fmt: skip
+    stats = {
+        "done_return": jnp.sum(jnp.where(done, ep_return, 0.0)),
+        "done_length": jnp.sum(jnp.where(done, ep_length, 0)).astype(jnp.float32),
+        "done_count": jnp.sum(done).astype(jnp.float32),
+        "reward": jnp.mean(reward),
+        **{f"env/{k}": jnp.mean(v.astype(jnp.float32)) for k, v in env_state.metrics.items()},
+    }
+    counters = {"episode_return": jnp.where(done, 0.0, ep_return),
+                "episode_length": jnp.where(done, 0, ep_length)}
+    return carry, counters, stats
+
+
 # ==========================================================================================
 # TRAIN STEP
 # ==========================================================================================
@@ -195,31 +220,14 @@ def make_train_step(
         both = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), obs_n, final_n)
         value, next_value = jnp.split(critic.apply(state.params.critic, both), 2)
 
-        reward = env_state.reward.astype(jnp.float32)
-        done = env_state.terminated | env_state.truncated
-        ep_return, ep_length = state.episode_return + reward, state.episode_length + 1
-        # A new episode starts with a fresh recurrent state.
-        carry = jax.tree.map(
-            lambda r, c: jnp.where(done.reshape((-1,) + (1,) * (c.ndim - 1)), r, c),
-            actor.init_carry((num_local,)), carry,
-        )  # fmt: skip
-        stats = {
-            "done_return": jnp.sum(jnp.where(done, ep_return, 0.0)),
-            "done_length": jnp.sum(jnp.where(done, ep_length, 0)).astype(jnp.float32),
-            "done_count": jnp.sum(done).astype(jnp.float32),
-            "reward": jnp.mean(reward),
-            **{f"env/{k}": jnp.mean(v.astype(jnp.float32)) for k, v in env_state.metrics.items()},
-        }
+        carry, counters, stats = after_env_step(state, env_state, carry,
+                                                actor.init_carry((num_local,)))
         log_prob = nets.gaussian_log_prob(mean, std, action)
         transition = Transition(
-            obs, state.policy_carry, action, log_prob, mean, std, value, next_value, reward,
-            env_state.terminated, env_state.truncated,
+            obs, state.policy_carry, action, log_prob, mean, std, value, next_value,
+            env_state.reward.astype(jnp.float32), env_state.terminated, env_state.truncated,
         )  # fmt: skip
-        state = state.replace(
-            env_state=env_state, policy_carry=carry, key=key,
-            episode_return=jnp.where(done, 0.0, ep_return),
-            episode_length=jnp.where(done, 0, ep_length),
-        )  # fmt: skip
+        state = state.replace(env_state=env_state, policy_carry=carry, key=key, **counters)
         return state, (transition, stats)
 
     def minibatch_step(normalizer, hyper, actor_frozen, carry, minibatch):
