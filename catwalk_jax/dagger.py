@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import optax
 
 from catwalk_jax import networks as nets
-from catwalk_jax.ppo import TrainState, after_env_step, nan_mean, with_lr
+from catwalk_jax import ppo
 from catwalk_jax.rl import distill
 from catwalk_jax.rl import losses
 from catwalk_jax.rl import normalization as norm
@@ -48,9 +48,9 @@ from catwalk_jax.vision import networks as nets_vision
 class DistillSteps(NamedTuple):
     """What `make_distill_step` builds (init and train_step have ppo.make_train_step's form)."""
 
-    init: Callable[..., TrainState]  # (key, hyper=None) -> TrainState
-    train_step: Callable[[TrainState], tuple[TrainState, Metrics]]
-    collect: Callable[..., tuple[TrainState, distill.DistillTransition, Metrics]]
+    init: Callable[..., ppo.TrainState]  # (key, hyper=None) -> ppo.TrainState
+    train_step: Callable[[ppo.TrainState], tuple[ppo.TrainState, Metrics]]
+    collect: Callable[..., tuple[ppo.TrainState, distill.DistillTransition, Metrics]]
     """(state, beta []) -> (state after T steps, [T, B] transitions, [T] per-step stats)."""
 
 
@@ -90,7 +90,7 @@ def make_distill_step(
     num_envs, num_mb = config.num_envs, config.num_minibatches
 
     @jax.jit
-    def init_jit(key: jax.Array, hyper: PPOHyper) -> TrainState:
+    def init_jit(key: jax.Array, hyper: PPOHyper) -> ppo.TrainState:
         # Strong float32 copies, as ppo.py's init: no retrace, no buffer donated twice.
         hyper = jax.tree.map(lambda x: jnp.array(x, jnp.float32, copy=True), hyper)
         key, key_actor, key_env = jax.random.split(key, 3)
@@ -105,9 +105,9 @@ def make_distill_step(
         # init_from= a student's file or run replaces them with the student's own.
         normalizer = norm.init_obs_normalizer(sizes.policy, sizes.critic)
         normalizer = normalizer.replace(policy=distill.teacher_policy_stats(teacher, sizes.policy))
-        return TrainState(
-            params=params,
-            opt_state=with_lr(optimizer.init(params), jnp.array(hyper.learning_rate, copy=True)),
+        lr = jnp.array(hyper.learning_rate, copy=True)
+        return ppo.TrainState(
+            params=params, opt_state=ppo.with_lr(optimizer.init(params), lr),
             normalizer=normalizer, env_state=env_state,
             policy_carry=actor.init_carry((num_envs,)),
             episode_return=jnp.zeros((num_envs,), jnp.float32),
@@ -116,7 +116,7 @@ def make_distill_step(
             hyper=hyper,
         )  # fmt: skip
 
-    def init(key: jax.Array, hyper: PPOHyper | None = None) -> TrainState:
+    def init(key: jax.Array, hyper: PPOHyper | None = None) -> ppo.TrainState:
         hyper = PPOHyper() if hyper is None else hyper
         try:
             hyper.validate()
@@ -124,7 +124,7 @@ def make_distill_step(
             pass  # traced under vmap/jit: the caller validates the concrete batch
         return init_jit(key, hyper)
 
-    def rollout_step(beta, state: TrainState, _):
+    def rollout_step(beta, state: ppo.TrainState, _):
         key, key_mix = jax.random.split(state.key)
         obs = state.env_state.obs
         obs_n = losses.normalize_obs(config, state.normalizer, obs)
@@ -134,7 +134,7 @@ def make_distill_step(
         action = jnp.where(teacher_acts[:, None], label, mean)
         env_state = v_step(state.env_state, action)
 
-        carry, counters, stats = after_env_step(state, env_state, carry,
+        carry, counters, stats = ppo.after_env_step(state, env_state, carry,
                                                 actor.init_carry((num_envs,)))
         stats = {
             **stats,
@@ -147,7 +147,7 @@ def make_distill_step(
         state = state.replace(env_state=env_state, policy_carry=carry, key=key, **counters)
         return state, (transition, stats)
 
-    def collect(state: TrainState, beta: jax.Array):
+    def collect(state: ppo.TrainState, beta: jax.Array):
         state, (traj, stats) = jax.lax.scan(
             lambda s, x: rollout_step(beta, s, x), state, None, length=config.unroll_length)
         return state, traj, stats
@@ -163,12 +163,12 @@ def make_distill_step(
         scale = jnp.minimum(1.0, hyper.max_grad_norm / (grad_norm + 1e-6))
         grads = jax.tree.map(lambda g: g * scale, grads)
         lr = jnp.broadcast_to(hyper.learning_rate, opt_state.hyperparams["learning_rate"].shape)
-        opt_state = with_lr(opt_state, lr)
+        opt_state = ppo.with_lr(opt_state, lr)
         updates, opt_state = optimizer.update(grads, opt_state, params)
         params = optax.apply_updates(params, updates)
         return (params, opt_state), {**metrics, "grad_norm": grad_norm, "learning_rate": lr}
 
-    def train_step(state: TrainState) -> tuple[TrainState, Metrics]:
+    def train_step(state: ppo.TrainState) -> tuple[ppo.TrainState, Metrics]:
         key, key_rollout, key_sgd = jax.random.split(state.key, 3)
         hyper = state.hyper
         if state.episode_return.shape[0] != num_envs:
@@ -206,15 +206,12 @@ def make_distill_step(
         metrics["train/rollout_action_mse"] = jnp.mean(step_stats["rollout_action_mse"])
         metrics["train/teacher_share"] = jnp.mean(step_stats["teacher_share"])
         metrics["train/beta"] = beta
-        metrics["episode/return"] = nan_mean(sums["done_return"], sums["done_count"])
-        metrics["episode/length"] = nan_mean(sums["done_length"], sums["done_count"])
-        metrics["episode/count"] = sums["done_count"]
+        metrics.update(ppo.episode_metrics(sums))
 
         new_state = rolled.replace(
             params=params, opt_state=opt_state, normalizer=normalizer, key=key,
             iteration=state.iteration + 1,
-            env_steps=state.env_steps + jnp.minimum(config.batch_size,
-                                                    norm.MAX_COUNT - state.env_steps),
+            env_steps=ppo.add_env_steps(state.env_steps, config.batch_size),
         )  # fmt: skip
         return new_state, metrics
 

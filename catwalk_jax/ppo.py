@@ -118,6 +118,18 @@ def after_env_step(state: TrainState, env_state: Any, carry: Any,
     return carry, counters, stats
 
 
+def episode_metrics(sums: dict[str, jax.Array]) -> Metrics:
+    """The episode figures of one iteration from its summed step stats (`after_env_step`)."""
+    return {"episode/return": nan_mean(sums["done_return"], sums["done_count"]),
+            "episode/length": nan_mean(sums["done_length"], sums["done_count"]),
+            "episode/count": sums["done_count"]}
+
+
+def add_env_steps(env_steps: jax.Array, batch_size: int) -> jax.Array:
+    """[] int32 env steps after one more iteration, saturating at 2^31 - 1."""
+    return env_steps + jnp.minimum(batch_size, norm.MAX_COUNT - env_steps)
+
+
 # ==========================================================================================
 # TRAIN STEP
 # ==========================================================================================
@@ -352,15 +364,12 @@ def make_train_step(
         rollout["train/reward_mean"] = jnp.mean(step_stats["reward"])
         rollout["train/value_mean"] = jnp.mean(traj.value)
         metrics.update(losses.pmean(rollout, axis_name))
-        metrics["episode/return"] = nan_mean(sums["done_return"], sums["done_count"])
-        metrics["episode/length"] = nan_mean(sums["done_length"], sums["done_count"])
-        metrics["episode/count"] = sums["done_count"]
+        metrics.update(episode_metrics(sums))
 
         new_state = rolled.replace(
             params=params, opt_state=opt_state, normalizer=normalizer, key=key,
             iteration=state.iteration + 1,
-            env_steps=state.env_steps + jnp.minimum(config.batch_size,
-                                                    norm.MAX_COUNT - state.env_steps),
+            env_steps=add_env_steps(state.env_steps, config.batch_size),
         )  # fmt: skip
         return new_state, metrics
 
