@@ -42,6 +42,20 @@ ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {
 STD_MODES = ("log", "state_dependent")
 
 
+def exported_mlp_mean(activation: str, weights, biases, obs_mean: jax.Array,
+                      obs_std: jax.Array, obs_eps: jax.Array, x: jax.Array) -> jax.Array:
+    """An exported MLP policy's action mean (deploy.Policy.act in JAX): x [..., N] normalized
+    as in training, (x - obs_mean) / (obs_std + obs_eps), the Dense layers `weights` [D_i,
+    D_i+1] and `biases` with `activation` between them, linear out -> [..., A]."""
+    x = (x - obs_mean) / (obs_std + obs_eps)
+    act = ACTIVATIONS[activation]
+    for i, (w, b) in enumerate(zip(weights, biases)):
+        x = x @ w + b
+        if i < len(weights) - 1:
+            x = act(x)
+    return x
+
+
 def _dense(size: int, gain: float) -> nn.Dense:
     return nn.Dense(
         size, kernel_init=nn.initializers.orthogonal(gain), bias_init=nn.initializers.zeros

@@ -10,21 +10,16 @@ was trained on: clean proprioception and height scan.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 
+from catwalk_jax import networks as nets
 from catwalk_jax.deploy import policy as deploy
 from catwalk_jax.deploy import policy_format
 from catwalk_jax.go1 import env_types
 from catwalk_jax.vision import policy as rollout_vision
-
-ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {
-    "elu": jax.nn.elu, "relu": jax.nn.relu, "tanh": jnp.tanh, "swish": jax.nn.silu,
-    "silu": jax.nn.silu,
-}  # fmt: skip
-
 
 @dataclasses.dataclass(frozen=True)
 class JaxPolicy:
@@ -74,13 +69,8 @@ def actor_apply(activation: str, params: dict[str, Any], obs: jax.Array) -> jax.
 
     obs [..., 48] -> action [..., 12]; `params` as `JaxPolicy.params`.
     """
-    x = (obs - params["obs_mean"]) / (params["obs_std"] + params["obs_eps"])
-    layers = list(zip(params["w"], params["b"]))
-    for i, (w, b) in enumerate(layers):
-        x = x @ w + b
-        if i < len(layers) - 1:
-            x = ACTIVATIONS[activation](x)
-    return x
+    return nets.exported_mlp_mean(activation, params["w"], params["b"], params["obs_mean"],
+                                  params["obs_std"], params["obs_eps"], obs)
 
 
 def load_policy(path: str) -> JaxPolicy:

@@ -87,14 +87,9 @@ class Teacher:
 
 def teacher_action(teacher: Teacher, privileged: jax.Array) -> jax.Array:
     """[..., C] privileged observations (raw obs.critic) -> [..., A] the teacher's action."""
-    x = privileged[..., : teacher.obs_size]
-    x = (x - teacher.obs_mean) / (teacher.obs_std + teacher.obs_eps)
-    act = nets.ACTIVATIONS[teacher.activation]
-    for i, (w, b) in enumerate(zip(teacher.weights, teacher.biases)):
-        x = x @ w + b
-        if i < len(teacher.weights) - 1:
-            x = act(x)
-    return x
+    return nets.exported_mlp_mean(teacher.activation, teacher.weights, teacher.biases,
+                                  teacher.obs_mean, teacher.obs_std, teacher.obs_eps,
+                                  privileged[..., : teacher.obs_size])
 
 
 def teacher_policy_stats(teacher: Teacher, policy_size: int) -> norm.RunningStats:

@@ -20,14 +20,12 @@ from catwalk_jax.deploy import policy_format
 from catwalk_jax.go1 import env_types
 from catwalk_jax.go1 import model as go1
 from catwalk_jax.rl import distill
-from catwalk_jax.rl import normalization as norm
+from catwalk_jax.training import warm_start
 
 ALLOWED_OBS = {
     env_types.POLICY_DIM: "proprioception",
     env_types.POLICY_DIM + env_types.NUM_SCAN: "proprioception + height scan",
 }
-# Header fields whose values give an action its meaning on the robot.
-ACTUATION = ("action_scale", "action_clip", "kp", "kd", "control_dt")
 
 
 def read(path: str, env_cfg: env_types.EnvConfig) -> deploy.Policy:
@@ -51,7 +49,8 @@ def read(path: str, env_cfg: env_types.EnvConfig) -> deploy.Policy:
     if policy.weights[-1].shape[1] != len(go1.JOINT_NAMES):
         raise ValueError(f"{where}: the teacher gives {policy.weights[-1].shape[1]} actions, "
                          f"this env takes {len(go1.JOINT_NAMES)}")
-    for name in ACTUATION:
+    # The header fields that give an action its meaning on the robot must be this env's.
+    for name in warm_start.ACTUATION:
         have, want = float(policy.meta[name]), float(getattr(env_cfg, name))
         if abs(have - want) > 1e-9:
             raise ValueError(f"{where}: trained with {name}={have:g}, this env has "
@@ -64,7 +63,6 @@ def load(path: str, env_cfg: env_types.EnvConfig, batch_size: int) -> distill.Te
     """The teacher as float32 arrays for the jitted step. Its statistics' sample count is
     taken as its iterations x `batch_size` (as a warm start from a file counts them)."""
     policy = read(path, env_cfg)
-    iterations = max(int(policy.meta.get("iterations") or 1), 1)
 
     def f32(x):
         return jnp.asarray(x, jnp.float32)
@@ -74,6 +72,6 @@ def load(path: str, env_cfg: env_types.EnvConfig, batch_size: int) -> distill.Te
         biases=tuple(f32(b) for b in policy.biases),
         obs_mean=f32(policy.obs_mean), obs_std=f32(policy.obs_std),
         obs_eps=f32(policy.obs_eps),
-        obs_count=jnp.asarray(min(iterations * batch_size, norm.MAX_COUNT), jnp.int32),
+        obs_count=jnp.asarray(warm_start.file_sample_count(policy.meta, batch_size), jnp.int32),
         activation=policy.meta["activation"],
     )  # fmt: skip

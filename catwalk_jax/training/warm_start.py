@@ -188,13 +188,19 @@ def read_policy_file(path: str, abstract_state: ppo.TrainState, resolved: Any) -
     if widen:
         notes += (f"a blind file: the actor's {prefix - obs_size} scan inputs start at zero "
                   f"weight, so it acts as the file's until training moves them",)
-    iterations = max(int(policy.meta.get("iterations") or 1), 1)
     return PolicyStart(
         path=path, actor=actor, obs_mean=obs_mean.astype(np.float32),
         obs_var=obs_var.astype(np.float32),
-        obs_count=min(iterations * ppo_cfg.batch_size, norm.MAX_COUNT), notes=notes,
+        obs_count=file_sample_count(policy.meta, ppo_cfg.batch_size), notes=notes,
         stats_field="critic" if prefix else "policy",
     )  # fmt: skip
+
+
+def file_sample_count(meta: dict, batch_size: int) -> int:
+    """The samples a policy file's statistics stand for: its iterations x `batch_size`
+    (saturating), so that new batches move them as slowly as in the file's own run."""
+    iterations = max(int(meta.get("iterations") or 1), 1)
+    return min(iterations * batch_size, norm.MAX_COUNT)
 
 
 def _widen_to_scan(actor: dict[str, np.ndarray], mean: np.ndarray, var: np.ndarray,
