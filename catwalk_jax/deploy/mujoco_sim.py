@@ -277,8 +277,7 @@ class Runner:
 
     def _act(self, obs: np.ndarray) -> np.ndarray:
         """The policy's action for obs [48] ([235] with the scan); a recurrent one also reads
-        the camera's frame and
-        carries its state on."""
+        the camera's frame and carries its state on."""
         if not self.recurrent:
             return self.policy.act(obs)
         frame = None if self.camera is None else self.camera.observed
